@@ -1,0 +1,693 @@
+/*
+ * The FMI 3.0 layer: Co-Simulation and Model Exchange in one binary. It knows the standard
+ * (function signatures, the state machine, statuses) and delegates everything else to plant.c.
+ * It defines no FMI3_FUNCTION_PREFIX: the functions keep their standard names, as fmpy's
+ * rebuild from sources/ expects on Linux.
+ */
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi3Functions.h"
+#include "plant.h"
+#include "variables.h"
+
+typedef struct {
+    Plant *plant;
+    fmi3InstanceEnvironment environment;
+    fmi3LogMessageCallback log_message;
+} Fmi3Instance;
+
+#define PLANT(c) (((Fmi3Instance *)(c))->plant)
+
+static fmi3Status to_fmi3(PlantStatus status) {
+    switch (status) {
+        case PLANT_OK: return fmi3OK;
+        case PLANT_WARNING: return fmi3Warning;
+        case PLANT_DISCARD: return fmi3Discard;
+        case PLANT_ERROR: return fmi3Error;
+        case PLANT_FATAL: return fmi3Fatal;
+    }
+    return fmi3Fatal;
+}
+
+static void log_to_fmi3(void *environment, const char *instance_name, PlantStatus status,
+                        const char *category, const char *message) {
+    const Fmi3Instance *instance = (const Fmi3Instance *)environment;
+    (void)instance_name;
+    if (instance->log_message) instance->log_message(instance->environment, to_fmi3(status), category, message);
+}
+
+#define BEGIN(name, modes)                                                       \
+    if (!instance) return fmi3Error;                                             \
+    if (plant_check_mode(PLANT(instance), name, (modes)) != PLANT_OK) return fmi3Error;
+
+#define CHECK_ARRAY(name, arg, n) \
+    if (plant_check_array(PLANT(instance), name, #arg, arg, n) != PLANT_OK) return fmi3Error;
+
+#define ONLY(name, kind, text)                                                                   \
+    if (PLANT(instance)->interface != kind) {                                                    \
+        plant_log(PLANT(instance), PLANT_ERROR, "logStatusError", "%s is %s.", name, text);     \
+        return fmi3Error;                                                                        \
+    }
+#define ME_ONLY(name) ONLY(name, PLANT_MODEL_EXCHANGE, "for Model Exchange instances only")
+#define CS_ONLY(name) ONLY(name, PLANT_CO_SIMULATION, "for Co-Simulation instances only")
+
+#define MODES_GET (MODE_INIT | MODES_RUNNING | MODE_TERMINATED | MODE_ERROR)
+#define MODES_SET (MODE_INSTANTIATED | MODE_INIT | MODES_RUNNING)
+
+static fmi3Status unsupported(fmi3Instance instance, const char *function, const char *why) {
+    if (!instance) return fmi3Error;
+    plant_log(PLANT(instance), PLANT_ERROR, "logStatusError", "%s: %s.", function, why);
+    return fmi3Error;
+}
+
+static fmi3Status check_counts(fmi3Instance instance, const char *function, size_t nvr, size_t nValues) {
+    if (nvr == nValues) return fmi3OK;
+    plant_log(PLANT(instance), PLANT_ERROR, "logStatusError",
+              "%s: %zu values for %zu scalar variables (they must be equal).", function, nValues, nvr);
+    return fmi3Error;
+}
+
+/* ---- inquire version, logging, instantiation ---------------------------------------------- */
+
+const char *fmi3GetVersion(void) { return fmi3Version; }
+
+fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
+                               const fmi3String categories[]) {
+    (void)nCategories;
+    (void)categories;
+    BEGIN("fmi3SetDebugLogging", MODES_ANY)
+    PLANT(instance)->debug_logging = loggingOn;
+    return fmi3OK;
+}
+
+static fmi3Instance instantiate(const char *function, PlantInterface interface, fmi3String instanceName,
+                                fmi3String instantiationToken, fmi3Boolean loggingOn,
+                                fmi3InstanceEnvironment environment, fmi3LogMessageCallback logMessage) {
+    Fmi3Instance *instance;
+    if (!instanceName || !instanceName[0] || !instantiationToken ||
+        strcmp(instantiationToken, HELI_INSTANTIATION_TOKEN) != 0) {
+        if (logMessage) {
+            logMessage(environment, fmi3Error, "logStatusError",
+                       !instanceName || !instanceName[0]
+                           ? "Instantiate: instanceName must be a non-empty string."
+                           : "Instantiate: the instantiationToken does not match this FMU's binary "
+                             "(expected " HELI_INSTANTIATION_TOKEN ").");
+        }
+        (void)function;
+        return NULL;
+    }
+    instance = (Fmi3Instance *)calloc(1, sizeof(Fmi3Instance));
+    if (!instance) return NULL;
+    instance->environment = environment;
+    instance->log_message = logMessage;
+    instance->plant = plant_new(instanceName, interface, log_to_fmi3, instance, loggingOn);
+    if (!instance->plant) {
+        free(instance);
+        return NULL;
+    }
+    return instance;
+}
+
+fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
+                                          fmi3String resourcePath, fmi3Boolean visible,
+                                          fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
+                                          fmi3LogMessageCallback logMessage) {
+    (void)resourcePath;
+    (void)visible;
+    return instantiate("fmi3InstantiateModelExchange", PLANT_MODEL_EXCHANGE, instanceName,
+                       instantiationToken, loggingOn, instanceEnvironment, logMessage);
+}
+
+fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
+                                         fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                         fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed,
+                                         const fmi3ValueReference requiredIntermediateVariables[],
+                                         size_t nRequiredIntermediateVariables,
+                                         fmi3InstanceEnvironment instanceEnvironment,
+                                         fmi3LogMessageCallback logMessage,
+                                         fmi3IntermediateUpdateCallback intermediateUpdate) {
+    (void)resourcePath;
+    (void)visible;
+    (void)earlyReturnAllowed;
+    (void)requiredIntermediateVariables;
+    (void)nRequiredIntermediateVariables;
+    (void)intermediateUpdate;
+    if (eventModeUsed) {
+        if (logMessage) {
+            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                       "fmi3InstantiateCoSimulation: eventModeUsed = true, but this FMU has no event mode "
+                       "in Co-Simulation (hasEventMode = false).");
+        }
+        return NULL;
+    }
+    return instantiate("fmi3InstantiateCoSimulation", PLANT_CO_SIMULATION, instanceName,
+                       instantiationToken, loggingOn, instanceEnvironment, logMessage);
+}
+
+fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
+                                               fmi3String resourcePath, fmi3Boolean visible,
+                                               fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
+                                               fmi3LogMessageCallback logMessage,
+                                               fmi3ClockUpdateCallback clockUpdate,
+                                               fmi3LockPreemptionCallback lockPreemption,
+                                               fmi3UnlockPreemptionCallback unlockPreemption) {
+    (void)instanceName;
+    (void)instantiationToken;
+    (void)resourcePath;
+    (void)visible;
+    (void)loggingOn;
+    (void)clockUpdate;
+    (void)lockPreemption;
+    (void)unlockPreemption;
+    if (logMessage) {
+        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                   "fmi3InstantiateScheduledExecution: this FMU offers Co-Simulation and Model Exchange only.");
+    }
+    return NULL;
+}
+
+void fmi3FreeInstance(fmi3Instance instance) {
+    if (!instance) return;
+    plant_free(PLANT(instance));
+    free(instance);
+}
+
+/* ---- initialization, termination, reset --------------------------------------------------- */
+
+fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
+                                       fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
+    (void)toleranceDefined;
+    (void)tolerance;
+    BEGIN("fmi3EnterInitializationMode", MODE_INSTANTIATED)
+    if (plant_setup(PLANT(instance), startTime, stopTimeDefined, stopTime) != PLANT_OK) return fmi3Error;
+    return to_fmi3(plant_enter_initialization(PLANT(instance)));
+}
+
+fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
+    BEGIN("fmi3ExitInitializationMode", MODE_INIT)
+    return to_fmi3(plant_exit_initialization(PLANT(instance)));
+}
+
+fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
+    BEGIN("fmi3EnterEventMode", MODE_CONTINUOUS | MODE_EVENT)
+    ME_ONLY("fmi3EnterEventMode")
+    PLANT(instance)->s.mode = MODE_EVENT;
+    return fmi3OK;
+}
+
+fmi3Status fmi3Terminate(fmi3Instance instance) {
+    BEGIN("fmi3Terminate", MODES_RUNNING)
+    PLANT(instance)->s.mode = MODE_TERMINATED;
+    return fmi3OK;
+}
+
+fmi3Status fmi3Reset(fmi3Instance instance) {
+    BEGIN("fmi3Reset", MODES_ANY)
+    plant_reset(PLANT(instance));
+    return fmi3OK;
+}
+
+/* ---- getters and setters ------------------------------------------------------------------ */
+
+fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, fmi3Float64 values[], size_t nValues) {
+    BEGIN("fmi3GetFloat64", MODES_GET)
+    CHECK_ARRAY("fmi3GetFloat64", valueReferences, nValueReferences)
+    CHECK_ARRAY("fmi3GetFloat64", values, nValues)
+    if (check_counts(instance, "fmi3GetFloat64", nValueReferences, nValues) != fmi3OK) return fmi3Error;
+    for (size_t i = 0; i < nValueReferences; i++) {
+        if (plant_get_real(PLANT(instance), valueReferences[i], &values[i]) != PLANT_OK) return fmi3Error;
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, const fmi3Float64 values[], size_t nValues) {
+    BEGIN("fmi3SetFloat64", MODES_SET)
+    CHECK_ARRAY("fmi3SetFloat64", valueReferences, nValueReferences)
+    CHECK_ARRAY("fmi3SetFloat64", values, nValues)
+    if (check_counts(instance, "fmi3SetFloat64", nValueReferences, nValues) != fmi3OK) return fmi3Error;
+    for (size_t i = 0; i < nValueReferences; i++) {
+        if (plant_set_real(PLANT(instance), valueReferences[i], values[i]) != PLANT_OK) return fmi3Error;
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, fmi3Int32 values[], size_t nValues) {
+    BEGIN("fmi3GetInt32", MODES_GET)
+    CHECK_ARRAY("fmi3GetInt32", valueReferences, nValueReferences)
+    CHECK_ARRAY("fmi3GetInt32", values, nValues)
+    if (check_counts(instance, "fmi3GetInt32", nValueReferences, nValues) != fmi3OK) return fmi3Error;
+    for (size_t i = 0; i < nValueReferences; i++) {
+        int v = 0;
+        if (plant_get_integer(PLANT(instance), valueReferences[i], &v) != PLANT_OK) return fmi3Error;
+        values[i] = v;
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, const fmi3Int32 values[], size_t nValues) {
+    BEGIN("fmi3SetInt32", MODES_SET)
+    CHECK_ARRAY("fmi3SetInt32", valueReferences, nValueReferences)
+    CHECK_ARRAY("fmi3SetInt32", values, nValues)
+    if (check_counts(instance, "fmi3SetInt32", nValueReferences, nValues) != fmi3OK) return fmi3Error;
+    for (size_t i = 0; i < nValueReferences; i++) {
+        if (plant_set_integer(PLANT(instance), valueReferences[i], values[i]) != PLANT_OK) return fmi3Error;
+    }
+    return fmi3OK;
+}
+
+/* Types this FMU has no variables of: an empty request is fine, anything else an unknown reference. */
+#define NO_VARIABLES_GET(function, type)                                                           \
+    fmi3Status function(fmi3Instance instance, const fmi3ValueReference valueReferences[],         \
+                        size_t nValueReferences, type values[], size_t nValues) {                  \
+        (void)values;                                                                              \
+        (void)nValues;                                                                             \
+        BEGIN(#function, MODES_GET)                                                                \
+        if (nValueReferences == 0) return fmi3OK;                                                  \
+        plant_log(PLANT(instance), PLANT_ERROR, "logStatusError",                                  \
+                  "%s: unknown value reference %u (this FMU has no variables of this type).",      \
+                  #function, valueReferences ? (unsigned)valueReferences[0] : 0u);                  \
+        return fmi3Error;                                                                          \
+    }
+#define NO_VARIABLES_SET(function, type)                                                           \
+    fmi3Status function(fmi3Instance instance, const fmi3ValueReference valueReferences[],         \
+                        size_t nValueReferences, const type values[], size_t nValues) {            \
+        (void)values;                                                                              \
+        (void)nValues;                                                                             \
+        BEGIN(#function, MODES_SET)                                                                \
+        if (nValueReferences == 0) return fmi3OK;                                                  \
+        plant_log(PLANT(instance), PLANT_ERROR, "logStatusError",                                  \
+                  "%s: unknown value reference %u (this FMU has no variables of this type).",      \
+                  #function, valueReferences ? (unsigned)valueReferences[0] : 0u);                  \
+        return fmi3Error;                                                                          \
+    }
+
+NO_VARIABLES_GET(fmi3GetFloat32, fmi3Float32)
+NO_VARIABLES_GET(fmi3GetInt8, fmi3Int8)
+NO_VARIABLES_GET(fmi3GetUInt8, fmi3UInt8)
+NO_VARIABLES_GET(fmi3GetInt16, fmi3Int16)
+NO_VARIABLES_GET(fmi3GetUInt16, fmi3UInt16)
+NO_VARIABLES_GET(fmi3GetUInt32, fmi3UInt32)
+NO_VARIABLES_GET(fmi3GetInt64, fmi3Int64)
+NO_VARIABLES_GET(fmi3GetUInt64, fmi3UInt64)
+NO_VARIABLES_GET(fmi3GetBoolean, fmi3Boolean)
+NO_VARIABLES_GET(fmi3GetString, fmi3String)
+NO_VARIABLES_SET(fmi3SetFloat32, fmi3Float32)
+NO_VARIABLES_SET(fmi3SetInt8, fmi3Int8)
+NO_VARIABLES_SET(fmi3SetUInt8, fmi3UInt8)
+NO_VARIABLES_SET(fmi3SetInt16, fmi3Int16)
+NO_VARIABLES_SET(fmi3SetUInt16, fmi3UInt16)
+NO_VARIABLES_SET(fmi3SetUInt32, fmi3UInt32)
+NO_VARIABLES_SET(fmi3SetInt64, fmi3Int64)
+NO_VARIABLES_SET(fmi3SetUInt64, fmi3UInt64)
+NO_VARIABLES_SET(fmi3SetBoolean, fmi3Boolean)
+NO_VARIABLES_SET(fmi3SetString, fmi3String)
+
+fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                         size_t nValueReferences, size_t valueSizes[], fmi3Binary values[], size_t nValues) {
+    (void)valueReferences;
+    (void)valueSizes;
+    (void)values;
+    (void)nValues;
+    BEGIN("fmi3GetBinary", MODES_GET)
+    return nValueReferences == 0 ? fmi3OK : unsupported(instance, "fmi3GetBinary", "this FMU has no Binary variables");
+}
+
+fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                         size_t nValueReferences, const size_t valueSizes[], const fmi3Binary values[],
+                         size_t nValues) {
+    (void)valueReferences;
+    (void)valueSizes;
+    (void)values;
+    (void)nValues;
+    BEGIN("fmi3SetBinary", MODES_SET)
+    return nValueReferences == 0 ? fmi3OK : unsupported(instance, "fmi3SetBinary", "this FMU has no Binary variables");
+}
+
+fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, fmi3Clock values[]) {
+    (void)valueReferences;
+    (void)values;
+    BEGIN("fmi3GetClock", MODES_ANY)
+    return nValueReferences == 0 ? fmi3OK : unsupported(instance, "fmi3GetClock", "this FMU has no clocks");
+}
+
+fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, const fmi3Clock values[]) {
+    (void)valueReferences;
+    (void)values;
+    BEGIN("fmi3SetClock", MODES_ANY)
+    return nValueReferences == 0 ? fmi3OK : unsupported(instance, "fmi3SetClock", "this FMU has no clocks");
+}
+
+/* ---- dependencies, FMU state, derivatives ------------------------------------------------- */
+
+fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance, fmi3ValueReference valueReference,
+                                               size_t *nDependencies) {
+    (void)valueReference;
+    (void)nDependencies;
+    return unsupported(instance, "fmi3GetNumberOfVariableDependencies",
+                       "not provided; the dependencies are in the model description's ModelStructure");
+}
+
+fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference dependent,
+                                       size_t elementIndicesOfDependent[], fmi3ValueReference independents[],
+                                       size_t elementIndicesOfIndependents[],
+                                       fmi3DependencyKind dependencyKinds[], size_t nDependencies) {
+    (void)dependent;
+    (void)elementIndicesOfDependent;
+    (void)independents;
+    (void)elementIndicesOfIndependents;
+    (void)dependencyKinds;
+    (void)nDependencies;
+    return unsupported(instance, "fmi3GetVariableDependencies",
+                       "not provided; the dependencies are in the model description's ModelStructure");
+}
+
+fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
+    BEGIN("fmi3GetFMUState", MODES_ANY)
+    CHECK_ARRAY("fmi3GetFMUState", FMUState, 1)
+    if (!*FMUState) {
+        *FMUState = calloc(1, sizeof(PlantState));
+        if (!*FMUState) return fmi3Error;
+    }
+    memcpy(*FMUState, &PLANT(instance)->s, sizeof(PlantState));
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
+    BEGIN("fmi3SetFMUState", MODES_ANY)
+    CHECK_ARRAY("fmi3SetFMUState", FMUState, 1)
+    memcpy(&PLANT(instance)->s, FMUState, sizeof(PlantState));
+    return fmi3OK;
+}
+
+fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
+    BEGIN("fmi3FreeFMUState", MODES_ANY)
+    if (FMUState && *FMUState) {
+        free(*FMUState);
+        *FMUState = NULL;
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
+    BEGIN("fmi3SerializedFMUStateSize", MODES_ANY)
+    CHECK_ARRAY("fmi3SerializedFMUStateSize", FMUState, 1)
+    CHECK_ARRAY("fmi3SerializedFMUStateSize", size, 1)
+    *size = plant_serialized_size();
+    return fmi3OK;
+}
+
+fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[],
+                                 size_t size) {
+    BEGIN("fmi3SerializeFMUState", MODES_ANY)
+    CHECK_ARRAY("fmi3SerializeFMUState", FMUState, 1)
+    CHECK_ARRAY("fmi3SerializeFMUState", serializedState, 1)
+    if (size < plant_serialized_size()) {
+        plant_log(PLANT(instance), PLANT_ERROR, "logStatusError",
+                  "fmi3SerializeFMUState: buffer of %zu bytes is too small (%zu needed).", size,
+                  plant_serialized_size());
+        return fmi3Error;
+    }
+    plant_serialize((const PlantState *)FMUState, (unsigned char *)serializedState);
+    return fmi3OK;
+}
+
+fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size,
+                                   fmi3FMUState *FMUState) {
+    PlantState state;
+    BEGIN("fmi3DeserializeFMUState", MODES_ANY)
+    CHECK_ARRAY("fmi3DeserializeFMUState", serializedState, 1)
+    CHECK_ARRAY("fmi3DeserializeFMUState", FMUState, 1)
+    if (plant_deserialize(PLANT(instance), (const unsigned char *)serializedState, size, &state) != PLANT_OK) {
+        return fmi3Error;
+    }
+    if (!*FMUState) {
+        *FMUState = calloc(1, sizeof(PlantState));
+        if (!*FMUState) return fmi3Error;
+    }
+    memcpy(*FMUState, &state, sizeof(PlantState));
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
+                                        size_t nUnknowns, const fmi3ValueReference knowns[], size_t nKnowns,
+                                        const fmi3Float64 seed[], size_t nSeed, fmi3Float64 sensitivity[],
+                                        size_t nSensitivity) {
+    (void)unknowns;
+    (void)nUnknowns;
+    (void)knowns;
+    (void)nKnowns;
+    (void)seed;
+    (void)nSeed;
+    (void)sensitivity;
+    (void)nSensitivity;
+    return unsupported(instance, "fmi3GetDirectionalDerivative", "not provided (providesDirectionalDerivative = false)");
+}
+
+fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
+                                    size_t nUnknowns, const fmi3ValueReference knowns[], size_t nKnowns,
+                                    const fmi3Float64 seed[], size_t nSeed, fmi3Float64 sensitivity[],
+                                    size_t nSensitivity) {
+    (void)unknowns;
+    (void)nUnknowns;
+    (void)knowns;
+    (void)nKnowns;
+    (void)seed;
+    (void)nSeed;
+    (void)sensitivity;
+    (void)nSensitivity;
+    return unsupported(instance, "fmi3GetAdjointDerivative", "not provided (providesAdjointDerivatives = false)");
+}
+
+/* ---- configuration mode and clocks: not offered ------------------------------------------- */
+
+fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance) {
+    return unsupported(instance, "fmi3EnterConfigurationMode", "this FMU has no structural parameters");
+}
+
+fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance) {
+    return unsupported(instance, "fmi3ExitConfigurationMode", "this FMU has no structural parameters");
+}
+
+fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                  size_t nValueReferences, fmi3Float64 intervals[],
+                                  fmi3IntervalQualifier qualifiers[]) {
+    (void)valueReferences;
+    (void)nValueReferences;
+    (void)intervals;
+    (void)qualifiers;
+    return unsupported(instance, "fmi3GetIntervalDecimal", "this FMU has no clocks");
+}
+
+fmi3Status fmi3GetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                   size_t nValueReferences, fmi3UInt64 counters[], fmi3UInt64 resolutions[],
+                                   fmi3IntervalQualifier qualifiers[]) {
+    (void)valueReferences;
+    (void)nValueReferences;
+    (void)counters;
+    (void)resolutions;
+    (void)qualifiers;
+    return unsupported(instance, "fmi3GetIntervalFraction", "this FMU has no clocks");
+}
+
+fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                               size_t nValueReferences, fmi3Float64 shifts[]) {
+    (void)valueReferences;
+    (void)nValueReferences;
+    (void)shifts;
+    return unsupported(instance, "fmi3GetShiftDecimal", "this FMU has no clocks");
+}
+
+fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                size_t nValueReferences, fmi3UInt64 counters[], fmi3UInt64 resolutions[]) {
+    (void)valueReferences;
+    (void)nValueReferences;
+    (void)counters;
+    (void)resolutions;
+    return unsupported(instance, "fmi3GetShiftFraction", "this FMU has no clocks");
+}
+
+fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                  size_t nValueReferences, const fmi3Float64 intervals[]) {
+    (void)valueReferences;
+    (void)nValueReferences;
+    (void)intervals;
+    return unsupported(instance, "fmi3SetIntervalDecimal", "this FMU has no clocks");
+}
+
+fmi3Status fmi3SetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                   size_t nValueReferences, const fmi3UInt64 counters[],
+                                   const fmi3UInt64 resolutions[]) {
+    (void)valueReferences;
+    (void)nValueReferences;
+    (void)counters;
+    (void)resolutions;
+    return unsupported(instance, "fmi3SetIntervalFraction", "this FMU has no clocks");
+}
+
+fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                               size_t nValueReferences, const fmi3Float64 shifts[]) {
+    (void)valueReferences;
+    (void)nValueReferences;
+    (void)shifts;
+    return unsupported(instance, "fmi3SetShiftDecimal", "this FMU has no clocks");
+}
+
+fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                size_t nValueReferences, const fmi3UInt64 counters[],
+                                const fmi3UInt64 resolutions[]) {
+    (void)valueReferences;
+    (void)nValueReferences;
+    (void)counters;
+    (void)resolutions;
+    return unsupported(instance, "fmi3SetShiftFraction", "this FMU has no clocks");
+}
+
+fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance) {
+    return unsupported(instance, "fmi3EvaluateDiscreteStates", "this FMU has no clocked partitions");
+}
+
+fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,
+                                      fmi3Float64 activationTime) {
+    (void)clockReference;
+    (void)activationTime;
+    return unsupported(instance, "fmi3ActivateModelPartition", "this FMU offers no Scheduled Execution");
+}
+
+/* ---- Model Exchange ----------------------------------------------------------------------- */
+
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
+                                    fmi3Boolean *terminateSimulation,
+                                    fmi3Boolean *nominalsOfContinuousStatesChanged,
+                                    fmi3Boolean *valuesOfContinuousStatesChanged,
+                                    fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime) {
+    BEGIN("fmi3UpdateDiscreteStates", MODE_EVENT)
+    if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = fmi3False;
+    if (valuesOfContinuousStatesChanged) *valuesOfContinuousStatesChanged = fmi3False;
+    if (nextEventTimeDefined) *nextEventTimeDefined = fmi3False;
+    if (nextEventTime) *nextEventTime = 0.0;
+    return fmi3OK;
+}
+
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
+    BEGIN("fmi3EnterContinuousTimeMode", MODE_EVENT)
+    ME_ONLY("fmi3EnterContinuousTimeMode")
+    PLANT(instance)->s.mode = MODE_CONTINUOUS;
+    return fmi3OK;
+}
+
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation) {
+    (void)noSetFMUStatePriorToCurrentPoint;
+    BEGIN("fmi3CompletedIntegratorStep", MODE_CONTINUOUS)
+    CHECK_ARRAY("fmi3CompletedIntegratorStep", enterEventMode, 1)
+    CHECK_ARRAY("fmi3CompletedIntegratorStep", terminateSimulation, 1)
+    *enterEventMode = fmi3False;
+    *terminateSimulation = fmi3False;
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
+    BEGIN("fmi3SetTime", MODE_EVENT | MODE_CONTINUOUS)
+    ME_ONLY("fmi3SetTime")
+    return to_fmi3(plant_set_time(PLANT(instance), time));
+}
+
+fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
+                                   size_t nContinuousStates) {
+    BEGIN("fmi3SetContinuousStates", MODE_CONTINUOUS)
+    ME_ONLY("fmi3SetContinuousStates")
+    CHECK_ARRAY("fmi3SetContinuousStates", continuousStates, 1)
+    return to_fmi3(plant_set_states(PLANT(instance), continuousStates, nContinuousStates));
+}
+
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
+                                             size_t nContinuousStates) {
+    BEGIN("fmi3GetContinuousStateDerivatives", MODE_INIT | MODES_RUNNING | MODE_TERMINATED | MODE_ERROR)
+    ME_ONLY("fmi3GetContinuousStateDerivatives")
+    CHECK_ARRAY("fmi3GetContinuousStateDerivatives", derivatives, 1)
+    return to_fmi3(plant_get_derivatives(PLANT(instance), derivatives, nContinuousStates));
+}
+
+fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t nEventIndicators) {
+    (void)eventIndicators;
+    BEGIN("fmi3GetEventIndicators", MODE_INIT | MODES_RUNNING | MODE_TERMINATED | MODE_ERROR)
+    ME_ONLY("fmi3GetEventIndicators")
+    if (nEventIndicators == 0) return fmi3OK;
+    return unsupported(instance, "fmi3GetEventIndicators", "this FMU has no event indicators");
+}
+
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
+                                   size_t nContinuousStates) {
+    BEGIN("fmi3GetContinuousStates", MODE_INIT | MODES_RUNNING | MODE_TERMINATED | MODE_ERROR)
+    ME_ONLY("fmi3GetContinuousStates")
+    CHECK_ARRAY("fmi3GetContinuousStates", continuousStates, 1)
+    return to_fmi3(plant_get_states(PLANT(instance), continuousStates, nContinuousStates));
+}
+
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[],
+                                             size_t nContinuousStates) {
+    BEGIN("fmi3GetNominalsOfContinuousStates", MODES_ANY)
+    ME_ONLY("fmi3GetNominalsOfContinuousStates")
+    CHECK_ARRAY("fmi3GetNominalsOfContinuousStates", nominals, 1)
+    return to_fmi3(plant_get_nominals(PLANT(instance), nominals, nContinuousStates));
+}
+
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
+    BEGIN("fmi3GetNumberOfEventIndicators", MODES_ANY)
+    CHECK_ARRAY("fmi3GetNumberOfEventIndicators", nEventIndicators, 1)
+    *nEventIndicators = 0;
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates) {
+    BEGIN("fmi3GetNumberOfContinuousStates", MODES_ANY)
+    CHECK_ARRAY("fmi3GetNumberOfContinuousStates", nContinuousStates, 1)
+    *nContinuousStates = HELI_NX;
+    return fmi3OK;
+}
+
+/* ---- Co-Simulation ------------------------------------------------------------------------ */
+
+fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
+    BEGIN("fmi3EnterStepMode", MODE_EVENT)
+    CS_ONLY("fmi3EnterStepMode")
+    PLANT(instance)->s.mode = MODE_STEP;
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                    size_t nValueReferences, const fmi3Int32 orders[], fmi3Float64 values[],
+                                    size_t nValues) {
+    (void)valueReferences;
+    (void)orders;
+    (void)values;
+    (void)nValues;
+    BEGIN("fmi3GetOutputDerivatives", MODE_STEP | MODE_TERMINATED | MODE_ERROR)
+    if (nValueReferences == 0) return fmi3OK;
+    return unsupported(instance, "fmi3GetOutputDerivatives", "not provided (maxOutputDerivativeOrder = 0)");
+}
+
+fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
+                      fmi3Float64 communicationStepSize, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                      fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
+                      fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
+    PlantStatus status;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    BEGIN("fmi3DoStep", MODE_STEP)
+    CS_ONLY("fmi3DoStep")
+    status = plant_do_step(PLANT(instance), "fmi3DoStep", currentCommunicationPoint, communicationStepSize);
+    if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (earlyReturn) *earlyReturn = fmi3False;
+    if (lastSuccessfulTime) *lastSuccessfulTime = PLANT(instance)->s.time;
+    return to_fmi3(status);
+}

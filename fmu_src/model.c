@@ -1,0 +1,258 @@
+/*
+ * The physics of the 3DoF helicopter: equations, RK4, exact discretisation of the linear model.
+ * See model.h and docs/plant-model.md. No FMI here.
+ */
+#include "model.h"
+
+#include <math.h>
+#include <stddef.h>
+#include <string.h>
+
+double heli_elevation_inertia(const HeliParams *p) {
+    return (p->M_f + p->M_b) * p->L_a * p->L_a + p->M_w * p->L_w * p->L_w;
+}
+
+double heli_pitch_inertia(const HeliParams *p) {
+    return (p->M_f + p->M_b) * p->L_h * p->L_h;
+}
+
+double heli_hover_voltage(const HeliParams *p) {
+    return ((p->M_f + p->M_b) * p->L_a - p->M_w * p->L_w) * p->g / (2.0 * p->K_t * p->L_a);
+}
+
+double heli_saturate(double v, double v_max) {
+    if (v > v_max) return v_max;
+    if (v < -v_max) return -v_max;
+    return v;
+}
+
+void heli_thrusts(const HeliParams *p, const double x[HELI_NX], const double u[HELI_NU],
+                  double *T_f, double *T_b) {
+    if (p->tau_m > 0.0) {
+        *T_f = x[6];
+        *T_b = x[7];
+    } else {
+        *T_f = p->K_t * heli_saturate(u[0], p->V_max);
+        *T_b = p->K_t * heli_saturate(u[1], p->V_max);
+    }
+}
+
+static void lag_rates(const HeliParams *p, const double x[HELI_NX], const double u[HELI_NU],
+                      double dx[HELI_NX]) {
+    if (p->tau_m > 0.0) {
+        dx[6] = (p->K_t * heli_saturate(u[0], p->V_max) - x[6]) / p->tau_m;
+        dx[7] = (p->K_t * heli_saturate(u[1], p->V_max) - x[7]) / p->tau_m;
+    } else {
+        dx[6] = 0.0;
+        dx[7] = 0.0;
+    }
+}
+
+/* Nonlinear equations (model = 1):
+ *   J_e eps''    = L_a (T_f + T_b) cos(rho) - g ((M_f+M_b) L_a - M_w L_w) cos(eps) - b_e eps' - w_d
+ *   J_p rho''    = L_h (T_f - T_b) - g (M_f - M_b) L_h cos(rho) - p6 eps'' - b_p rho' + w_p
+ *   J_t lambda'' = -L_a (T_f + T_b) sin(rho) cos(eps) - b_t lambda' + w_t
+ * with J_t = J_e and p6 = (M_f - M_b) L_a L_h (paper Eq. 1). */
+static void nonlinear_derivatives(const HeliParams *p, const double x[HELI_NX],
+                                  const double u[HELI_NU], double dx[HELI_NX]) {
+    double T_f, T_b;
+    const double J_e = heli_elevation_inertia(p);
+    const double J_p = heli_pitch_inertia(p);
+    const double eps = x[0], rho = x[1];
+    const double cos_rho = cos(rho), cos_eps = cos(eps);
+    heli_thrusts(p, x, u, &T_f, &T_b);
+
+    const double gravity = p->g * ((p->M_f + p->M_b) * p->L_a - p->M_w * p->L_w) * cos_eps;
+    const double dd_eps = (p->L_a * (T_f + T_b) * cos_rho - gravity - p->b_e * x[3] - u[2]) / J_e;
+    const double p6 = (p->M_f - p->M_b) * p->L_a * p->L_h;
+    const double dd_rho = (p->L_h * (T_f - T_b) - p->g * (p->M_f - p->M_b) * p->L_h * cos_rho
+                           - p6 * dd_eps - p->b_p * x[4] + u[3]) / J_p;
+    const double dd_lam = (-p->L_a * (T_f + T_b) * sin(rho) * cos_eps - p->b_t * x[5] + u[4]) / J_e;
+
+    dx[0] = x[3];
+    dx[1] = x[4];
+    dx[2] = x[5];
+    dx[3] = dd_eps;
+    dx[4] = dd_rho;
+    dx[5] = dd_lam;
+    lag_rates(p, x, u, dx);
+}
+
+/* Linear model (model = 0): the paper's Eq. (4) with D of Eq. (11), plus viscous friction and
+ * the pitch and travel torques; the voltage deviations are from the hover voltage u0. */
+void heli_linear_system(const HeliParams *p, double F[HELI_NX][HELI_NX], double G[HELI_NX][HELI_NZ]) {
+    const double J_e = heli_elevation_inertia(p);
+    const double J_p = heli_pitch_inertia(p);
+    const double u0 = heli_hover_voltage(p);
+    const double a1 = -2.0 * u0 * p->K_t * p->L_a;
+    memset(F, 0, sizeof(double) * HELI_NX * HELI_NX);
+    memset(G, 0, sizeof(double) * HELI_NX * HELI_NZ);
+    F[0][3] = 1.0;
+    F[1][4] = 1.0;
+    F[2][5] = 1.0;
+    F[3][3] = -p->b_e / J_e;
+    F[4][4] = -p->b_p / J_p;
+    F[5][5] = -p->b_t / J_e;
+    F[5][1] = a1 / J_e;
+    G[3][2] = -1.0 / J_e;
+    G[4][3] = 1.0 / J_p;
+    G[5][4] = 1.0 / J_e;
+    G[3][5] = -2.0 * p->K_t * p->L_a * u0 / J_e;
+    if (p->tau_m > 0.0) {
+        /* thrust states drive the axes; they follow K_t * V with the lag */
+        F[3][6] = F[3][7] = p->L_a / J_e;
+        F[4][6] = p->L_h / J_p;
+        F[4][7] = -p->L_h / J_p;
+        F[6][6] = F[7][7] = -1.0 / p->tau_m;
+        G[6][0] = G[7][1] = p->K_t / p->tau_m;
+    } else {
+        G[3][0] = G[3][1] = p->K_t * p->L_a / J_e;
+        G[4][0] = p->K_t * p->L_h / J_p;
+        G[4][1] = -p->K_t * p->L_h / J_p;
+    }
+}
+
+void heli_linear_inputs(const HeliParams *p, const double u[HELI_NU], double z[HELI_NZ]) {
+    z[0] = heli_saturate(u[0], p->V_max);
+    z[1] = heli_saturate(u[1], p->V_max);
+    z[2] = u[2];
+    z[3] = u[3];
+    z[4] = u[4];
+    z[5] = 1.0;
+}
+
+static void linear_derivatives(const HeliParams *p, const double x[HELI_NX], const double u[HELI_NU],
+                               double dx[HELI_NX]) {
+    double F[HELI_NX][HELI_NX], G[HELI_NX][HELI_NZ], z[HELI_NZ];
+    heli_linear_system(p, F, G);
+    heli_linear_inputs(p, u, z);
+    for (int i = 0; i < HELI_NX; i++) {
+        double s = 0.0;
+        for (int j = 0; j < HELI_NX; j++) s += F[i][j] * x[j];
+        for (int j = 0; j < HELI_NZ; j++) s += G[i][j] * z[j];
+        dx[i] = s;
+    }
+}
+
+void heli_derivatives(const HeliParams *p, const double x[HELI_NX], const double u[HELI_NU],
+                      double dx[HELI_NX]) {
+    if (p->model == HELI_LINEAR) {
+        linear_derivatives(p, x, u, dx);
+    } else {
+        nonlinear_derivatives(p, x, u, dx);
+    }
+}
+
+void heli_rk4_step(const HeliParams *p, double x[HELI_NX], const double u[HELI_NU], double h) {
+    double k1[HELI_NX], k2[HELI_NX], k3[HELI_NX], k4[HELI_NX], xt[HELI_NX];
+    int i;
+    heli_derivatives(p, x, u, k1);
+    for (i = 0; i < HELI_NX; i++) xt[i] = x[i] + 0.5 * h * k1[i];
+    heli_derivatives(p, xt, u, k2);
+    for (i = 0; i < HELI_NX; i++) xt[i] = x[i] + 0.5 * h * k2[i];
+    heli_derivatives(p, xt, u, k3);
+    for (i = 0; i < HELI_NX; i++) xt[i] = x[i] + h * k3[i];
+    heli_derivatives(p, xt, u, k4);
+    for (i = 0; i < HELI_NX; i++) x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+}
+
+/* ---- matrix exponential of the augmented matrix [[F h, G h], [0, 0]] --------------------- */
+
+enum { AUG = HELI_NX + HELI_NZ };
+
+static void matmul(double a[AUG][AUG], double b[AUG][AUG], double c[AUG][AUG]) {
+    for (int i = 0; i < AUG; i++) {
+        for (int j = 0; j < AUG; j++) {
+            double s = 0.0;
+            for (int k = 0; k < AUG; k++) s += a[i][k] * b[k][j];
+            c[i][j] = s;
+        }
+    }
+}
+
+static double norm1(double a[AUG][AUG]) {
+    double best = 0.0;
+    for (int j = 0; j < AUG; j++) {
+        double s = 0.0;
+        for (int i = 0; i < AUG; i++) s += fabs(a[i][j]);
+        if (s > best) best = s;
+    }
+    return best;
+}
+
+/* Scaling and squaring with a Taylor series, truncated once a term no longer changes the sum. */
+static void expm(double m[AUG][AUG], double e[AUG][AUG]) {
+    double a[AUG][AUG], term[AUG][AUG], tmp[AUG][AUG];
+    int squarings = 0;
+    double scale = 1.0;
+    const double n = norm1(m);
+    while (n * scale > 0.25) {
+        scale *= 0.5;
+        squarings++;
+    }
+    for (int i = 0; i < AUG; i++) {
+        for (int j = 0; j < AUG; j++) {
+            a[i][j] = m[i][j] * scale;
+            e[i][j] = (i == j) ? 1.0 : 0.0;
+            term[i][j] = (i == j) ? 1.0 : 0.0;
+        }
+    }
+    for (int k = 1; k <= 30; k++) {
+        matmul(term, a, tmp);
+        double biggest = 0.0;
+        for (int i = 0; i < AUG; i++) {
+            for (int j = 0; j < AUG; j++) {
+                term[i][j] = tmp[i][j] / k;
+                e[i][j] += term[i][j];
+                if (fabs(term[i][j]) > biggest) biggest = fabs(term[i][j]);
+            }
+        }
+        if (biggest < 1e-20) break;
+    }
+    for (int s = 0; s < squarings; s++) {
+        matmul(e, e, tmp);
+        memcpy(e, tmp, sizeof(tmp));
+    }
+}
+
+void heli_linear_discretise(double F[HELI_NX][HELI_NX], double G[HELI_NX][HELI_NZ],
+                            double h, double Phi[HELI_NX][HELI_NX], double Gam[HELI_NX][HELI_NZ]) {
+    double m[AUG][AUG], e[AUG][AUG];
+    memset(m, 0, sizeof(m));
+    for (int i = 0; i < HELI_NX; i++) {
+        for (int j = 0; j < HELI_NX; j++) m[i][j] = F[i][j] * h;
+        for (int j = 0; j < HELI_NZ; j++) m[i][HELI_NX + j] = G[i][j] * h;
+    }
+    expm(m, e);
+    for (int i = 0; i < HELI_NX; i++) {
+        for (int j = 0; j < HELI_NX; j++) Phi[i][j] = e[i][j];
+        for (int j = 0; j < HELI_NZ; j++) Gam[i][j] = e[i][HELI_NX + j];
+    }
+}
+
+/* ---- parameter validity ------------------------------------------------------------------ */
+
+const char *heli_check_params(const HeliParams *p, const char **rule) {
+    static const char positive[] = "a finite number > 0";
+    static const char non_negative[] = "a finite number >= 0";
+    const struct { const char *name; double value; int strict; } checks[] = {
+        {"K_t", p->K_t, 1},   {"M_f", p->M_f, 1},   {"M_b", p->M_b, 1},   {"M_w", p->M_w, 1},
+        {"L_a", p->L_a, 1},   {"L_h", p->L_h, 1},   {"L_w", p->L_w, 1},   {"V_max", p->V_max, 1},
+        {"g", p->g, 0},       {"tau_m", p->tau_m, 0}, {"b_e", p->b_e, 0}, {"b_p", p->b_p, 0},
+        {"b_t", p->b_t, 0},
+    };
+    for (size_t i = 0; i < sizeof(checks) / sizeof(checks[0]); i++) {
+        const double v = checks[i].value;
+        const int ok = isfinite(v) && (checks[i].strict ? v > 0.0 : v >= 0.0);
+        if (!ok) {
+            *rule = checks[i].strict ? positive : non_negative;
+            return checks[i].name;
+        }
+    }
+    if (p->model != HELI_LINEAR && p->model != HELI_NONLINEAR) {
+        *rule = "0 (linear) or 1 (nonlinear)";
+        return "model";
+    }
+    *rule = NULL;
+    return NULL;
+}
