@@ -219,7 +219,8 @@ def render_fmi2(model: Model) -> str:
     outputs = ET.SubElement(structure, "Outputs")
     for v in model.variables:
         if v.causality == "output":
-            ET.SubElement(outputs, "Unknown", index=str(index[v.name]), dependencies=deps(output_dependencies(v)))
+            ET.SubElement(outputs, "Unknown", index=str(index[v.name]),
+                          dependencies=deps(output_dependencies(v)))
     derivatives = ET.SubElement(structure, "Derivatives")
     for state in model.states:
         d = model.derivative_of(state)
@@ -332,7 +333,8 @@ def compile_binaries(build_dir: Path, generated: Path, sanitize: bool = False) -
     for command in (configure, [cmake, "--build", str(build_dir), "--parallel", "2"]):
         result = subprocess.run(command, capture_output=True, text=True)
         if result.returncode != 0:
-            raise FMUError(f"building the plant FMU failed: {' '.join(command)}\n{result.stdout}{result.stderr}")
+            raise FMUError(f"building the plant FMU failed: {' '.join(command)}\n"
+                           f"{result.stdout}{result.stderr}")
     return {v: build_dir / f"fmi{v}" / f"{MODEL_IDENTIFIER}.so" for v in (2, 3)}
 
 

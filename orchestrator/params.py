@@ -8,11 +8,11 @@ table; the physical defaults of the FMU are the `nominal` set itself.
 from __future__ import annotations
 
 import math
-from ._toml import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping
 
+from ._toml import tomllib
 from .errors import ConfigError
 from .paths import MODELS
 from .variables import parameter_defaults, parameter_names
@@ -35,7 +35,7 @@ class ParameterSet:
     def __getitem__(self, key: str) -> float:
         return self.values[key]
 
-    def with_overrides(self, overrides: Mapping[str, float], name: str | None = None) -> "ParameterSet":
+    def with_overrides(self, overrides: Mapping[str, float], name: str | None = None) -> ParameterSet:
         """A copy with some values replaced (checked like a file's)."""
         values = dict(self.values)
         values.update(overrides)

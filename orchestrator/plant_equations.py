@@ -10,7 +10,7 @@ thrust states matter only when `tau_m > 0`. Inputs `u = [V_f, V_b, w_d, w_p, w_t
 
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from ._toml import tomllib
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
+from ._toml import tomllib
 from .paths import FMU_SRC
 
 TABLE = FMU_SRC / "variables.toml"
@@ -37,7 +37,7 @@ class Variable:
     state: bool = False
 
 
-@lru_cache(maxsize=None)
+@cache
 def load_table(path: Path = TABLE) -> tuple[Variable, ...]:
     """The variables in table order."""
     with open(path, "rb") as f:
