@@ -1,0 +1,110 @@
+"""The co-simulation master against a monolithic reference of the same sampled-data loop, and
+the paper's experiment: estimate, dip with and without compensation, divergence handling."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from orchestrator.blocks import (
+    CLAY_TORQUE,
+    Compensator,
+    Constant,
+    DisturbanceObserver,
+    LQServo,
+    Reference,
+    Saturation,
+    Sensor,
+    step_signal,
+)
+from orchestrator.design import design
+from orchestrator.master import Loop, Result, run_loop
+from orchestrator.monolithic import ScipyPlant
+from orchestrator.params import load_parameter_set
+from orchestrator.plant import FMUPlant, resolve_fmu
+
+P = load_parameter_set("nominal")
+ONSET = 2.0  # s: the wind torque step, after the loop has settled at hover
+
+
+def paper_loop(mode: str, stop_time: float = 8.0, quantise: bool = True, torque: float = 0.647) -> Loop:
+    d = design("nominal", sample_time=1e-3)
+    return Loop(
+        sample_time=1e-3, stop_time=stop_time, u0=d.model.u0, servo=LQServo(d.servo),
+        observer=DisturbanceObserver(d.observer), compensator=Compensator(d.model, mode),
+        saturation=Saturation(24.0), sensor=Sensor(None if not quantise else (4096, 4096, 8192)),
+        reference=Reference(Constant(0.0), Constant(0.0)),
+        disturbances={"w_d": step_signal(ONSET, torque)})
+
+
+def run_fmu(version: int, loop: Loop) -> Result:
+    hover = [P.u0, P.u0, 0.0, 0.0, 0.0]
+    with FMUPlant(resolve_fmu("builtin" if version == 2 else "builtin-fmi3"), P.values,
+                  initial_inputs=hover) as plant:
+        return run_loop(plant, loop)
+
+
+@pytest.fixture(scope="module")
+def runs() -> dict[str, Result]:
+    out = {mode: run_fmu(2, paper_loop(mode)) for mode in ("off", "paper-eq14", "exact")}
+    out["fmi3-exact"] = run_fmu(3, paper_loop("exact"))
+    out["monolithic-exact"] = run_loop(ScipyPlant(P.values, np.array([P.u0, P.u0, 0, 0, 0])),
+                                       paper_loop("exact"))
+    return out
+
+
+def dip(r: Result) -> float:
+    after = r["time"] >= ONSET
+    return float(-r["elevation"][after].min())
+
+
+def test_cosimulation_matches_monolithic_reference(runs: dict[str, Result]) -> None:
+    """Same loop, plant by FMU (RK4 1 ms) vs by DOP853 (rtol 1e-12): within 1e-6 rad."""
+    a, b = runs["exact"], runs["monolithic-exact"]
+    assert a.status == b.status == "ok"
+    for name in ("elevation", "pitch", "travel"):
+        assert np.abs(a[name] - b[name]).max() < 1e-6, name
+    assert dip(a) > 1e-3  # the run did something
+
+
+def test_fmi3_equals_fmi2(runs: dict[str, Result]) -> None:
+    assert np.abs(runs["fmi3-exact"].data - runs["exact"].data).max() <= 1e-12
+
+
+def test_estimate_converges_to_the_wind_torque(runs: dict[str, Result]) -> None:
+    for mode in ("off", "paper-eq14", "exact"):
+        r = runs[mode]
+        final = r["w_d_est"][r["time"] >= r.t_end - 1.0].mean()
+        assert final == pytest.approx(0.647, rel=0.01), mode
+
+
+def test_exact_compensation_halves_the_dip(runs: dict[str, Result]) -> None:
+    off, literal, exact = dip(runs["off"]), dip(runs["paper-eq14"]), dip(runs["exact"])
+    assert exact <= 0.5 * off
+    assert literal > 0.0  # reported beside them (the literal Eq. 14 is far too weak to matter)
+
+
+def test_clay_mass_is_the_papers_torque() -> None:
+    assert CLAY_TORQUE == pytest.approx(0.647, abs=5e-4)
+
+
+def test_destabilising_gain_stops_as_diverged() -> None:
+    loop = paper_loop("off", stop_time=20.0, quantise=False)
+    servo = loop.servo
+    bad = dataclasses.replace(servo.design, K_d=-servo.design.K_d)
+    loop.servo = LQServo(bad)
+    r = run_fmu(2, loop)
+    assert r.status == "diverged"
+    assert "diverged at t =" in r.message
+    assert np.isfinite(r.data).all()
+    assert 0.0 < r.t_end < 20.0
+    assert np.abs(r["elevation"]).max() <= loop.max_angle
+
+
+def test_reset_loop_repeats_bitwise() -> None:
+    loop = paper_loop("exact", stop_time=1.0)
+    first = run_fmu(2, loop).data
+    loop.reset()
+    assert np.array_equal(run_fmu(2, loop).data, first)
