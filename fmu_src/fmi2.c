@@ -270,7 +270,8 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     BEGIN("fmi2DeSerializeFMUstate", MODES_ANY)
     CHECK_ARRAY("fmi2DeSerializeFMUstate", serializedState, 1)
     CHECK_ARRAY("fmi2DeSerializeFMUstate", FMUstate, 1)
-    if (plant_deserialize(PLANT(c), (const unsigned char *)serializedState, size, &state) != PLANT_OK) {
+    if (plant_deserialize(PLANT(c), "fmi2DeSerializeFMUstate", (const unsigned char *)serializedState, size,
+                          &state) != PLANT_OK) {
         return fmi2Error;
     }
     if (!*FMUstate) {

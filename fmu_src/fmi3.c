@@ -424,7 +424,8 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
     BEGIN("fmi3DeserializeFMUState", MODES_ANY)
     CHECK_ARRAY("fmi3DeserializeFMUState", serializedState, 1)
     CHECK_ARRAY("fmi3DeserializeFMUState", FMUState, 1)
-    if (plant_deserialize(PLANT(instance), (const unsigned char *)serializedState, size, &state) != PLANT_OK) {
+    if (plant_deserialize(PLANT(instance), "fmi3DeserializeFMUState", (const unsigned char *)serializedState, size,
+                          &state) != PLANT_OK) {
         return fmi3Error;
     }
     if (!*FMUState) {

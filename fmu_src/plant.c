@@ -428,18 +428,21 @@ void plant_serialize(const PlantState *state, unsigned char *buffer) {
     memcpy(buffer + HEADER, state, sizeof(PlantState));
 }
 
-PlantStatus plant_deserialize(Plant *plant, const unsigned char *buffer, size_t size, PlantState *state) {
+PlantStatus plant_deserialize(Plant *plant, const char *function, const unsigned char *buffer, size_t size,
+                              PlantState *state) {
     unsigned int stored = 0;
-    if (size != plant_serialized_size() || memcmp(buffer, MAGIC, sizeof(MAGIC)) != 0 ||
-        memcmp(buffer + 8, HELI_TOKEN_HASH, 4) != 0) {
+    if (size != plant_serialized_size()) {
         plant_log(plant, PLANT_ERROR, "logStatusError",
-                  "DeserializeFMUstate: the %zu bytes are not a state of this FMU (expected %zu).",
-                  size, plant_serialized_size());
+                  "%s: %zu bytes are not a state of this FMU (a state has %zu bytes).", function, size,
+                  plant_serialized_size());
         return PLANT_ERROR;
     }
     memcpy(&stored, buffer + 12, sizeof(stored));
-    if (stored != sizeof(PlantState)) {
-        plant_log(plant, PLANT_ERROR, "logStatusError", "DeserializeFMUstate: state size mismatch.");
+    if (memcmp(buffer, MAGIC, sizeof(MAGIC)) != 0 || memcmp(buffer + 8, HELI_TOKEN_HASH, 4) != 0 ||
+        stored != sizeof(PlantState)) {
+        plant_log(plant, PLANT_ERROR, "logStatusError",
+                  "%s: the bytes are not a state of this FMU (not a Heli3DoF state, or one from another "
+                  "version of its model).", function);
         return PLANT_ERROR;
     }
     memcpy(state, buffer + HEADER, sizeof(PlantState));

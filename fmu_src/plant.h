@@ -102,6 +102,7 @@ PlantStatus plant_get_nominals(Plant *plant, double nominals[], size_t n);
 /* Snapshots: serialised form = header + PlantState. */
 size_t plant_serialized_size(void);
 void plant_serialize(const PlantState *state, unsigned char *buffer);
-PlantStatus plant_deserialize(Plant *plant, const unsigned char *buffer, size_t size, PlantState *state);
+PlantStatus plant_deserialize(Plant *plant, const char *function, const unsigned char *buffer, size_t size,
+                              PlantState *state);
 
 #endif
