@@ -133,6 +133,11 @@ class LQServo:
         """Integrators [g_eps, g_lam] (rad s)."""
         return self._z[:2]
 
+    @property
+    def derivative_pole(self) -> float:
+        """Pole a = exp(-Ts / tau) of the derivative filter (used when the observer is off)."""
+        return self._a
+
     def step(self, r: np.ndarray, y: np.ndarray, x_hat: np.ndarray | None = None) -> np.ndarray:
         """Voltage deviations [u_f, u_b] (V) from references r = [r_eps, r_lam] and angles y (rad)."""
         z = self._z

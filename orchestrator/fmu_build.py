@@ -322,19 +322,25 @@ def generate(out: Path, model: Model) -> None:
     (out / "variables.h").write_text(render_header(model))
 
 
-def compile_binaries(build_dir: Path, generated: Path, sanitize: bool = False) -> dict[int, Path]:
-    """Configure and build with CMake; the shared libraries for FMI 2 and FMI 3."""
+def cmake_build(source: Path, build_dir: Path, options: dict[str, str] | None = None) -> None:
+    """Configure and build a CMake project; FMUError with the compiler's output on failure."""
     cmake = shutil.which("cmake")
     if cmake is None:
         raise FMUError("cmake was not found on PATH: it is needed to build the plant FMU")
     build_dir.mkdir(parents=True, exist_ok=True)
-    configure = [cmake, "-S", str(FMU_SRC), "-B", str(build_dir), f"-DFMI_HEADERS={fmi_headers()}",
-                 f"-DHELI_GENERATED={generated}", f"-DHELI_SANITIZE={'ON' if sanitize else 'OFF'}"]
+    configure = [cmake, "-S", str(source), "-B", str(build_dir)]
+    configure += [f"-D{k}={v}" for k, v in (options or {}).items()]
     for command in (configure, [cmake, "--build", str(build_dir), "--parallel", "2"]):
         result = subprocess.run(command, capture_output=True, text=True)
         if result.returncode != 0:
-            raise FMUError(f"building the plant FMU failed: {' '.join(command)}\n"
+            raise FMUError(f"building {source.name} failed: {' '.join(command)}\n"
                            f"{result.stdout}{result.stderr}")
+
+
+def compile_binaries(build_dir: Path, generated: Path, sanitize: bool = False) -> dict[int, Path]:
+    """Configure and build with CMake; the shared libraries for FMI 2 and FMI 3."""
+    cmake_build(FMU_SRC, build_dir, {"FMI_HEADERS": str(fmi_headers()), "HELI_GENERATED": str(generated),
+                                     "HELI_SANITIZE": "ON" if sanitize else "OFF"})
     return {v: build_dir / f"fmi{v}" / f"{MODEL_IDENTIFIER}.so" for v in (2, 3)}
 
 

@@ -19,12 +19,14 @@ loop (`orchestrator.monolithic`) shares, so the two differ only by the plant's i
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
 from .blocks import Compensator, DisturbanceObserver, LQServo, Reference, Saturation, Sensor, Signal
+from .compiled import CompiledLoop, compile_loop, noise_block
 from .errors import Heli3DoFError
 
 PLANT_OUTPUTS = ("elevation", "pitch", "travel", "elevation_rate", "pitch_rate", "travel_rate")
@@ -120,74 +122,224 @@ class Result:
         return float(self.data[-1, 0]) if len(self.data) else 0.0
 
 
+class _PythonStepper:
+    """Steps plants that are not FMUs (the monolithic reference) one by one."""
+
+    def __init__(self, plants: Sequence[Plant], inputs: np.ndarray, outputs: np.ndarray) -> None:
+        self.plants, self.inputs, self.outputs = list(plants), inputs, outputs
+        self.failures: dict[int, str] = {}
+
+    def step(self, t: float, h: float) -> int:
+        first = -1
+        for i, plant in enumerate(self.plants):
+            if i in self.failures:
+                continue
+            try:
+                plant.step(t, h, self.inputs[i])
+                self.outputs[i] = plant.outputs()
+            except PlantError as exc:
+                self.failures[i] = str(exc)
+                first = i if first < 0 else first
+        return first
+
+
+def _stepper(plants: Sequence[Plant], inputs: np.ndarray, outputs: np.ndarray) -> Any:
+    if all(hasattr(p, "native_spec") for p in plants):
+        from .native import NativeStepper
+
+        return NativeStepper(plants, inputs, outputs)
+    return _PythonStepper(plants, inputs, outputs)
+
+
 def run_loop(plant: Plant, loop: Loop) -> Result:
     """Run the sampled-data loop from t = 0 to `loop.stop_time` (the plant is initialised)."""
-    n = loop.n_samples
-    Ts = loop.sample_time
-    times = np.arange(n) * Ts
-    data = np.zeros((n, len(SIGNALS)))
-    data[:, COLUMN["time"]] = times
-    data[:, COLUMN["elevation_ref"]:COLUMN["travel_ref"] + 1] = loop.reference.sample(times)
-    inputs = np.zeros((n, 5))
-    for name, signal in loop.disturbances.items():
-        column = PLANT_INPUTS.index(name)
-        inputs[:, column] = signal.sample(times)
-        data[:, COLUMN[name]] = inputs[:, column]
+    return run_loops([plant], [loop])[0]
 
-    servo, observer, compensator = loop.servo, loop.observer, loop.compensator
-    saturation, sensor = loop.saturation, loop.sensor
-    u0, max_angle, max_rate = loop.u0, loop.max_angle, loop.max_rate
-    c_out, c_meas = COLUMN["elevation"], COLUMN["elevation_meas"]
-    c_ref, c_est, c_u = COLUMN["elevation_ref"], COLUMN["elevation_est"], COLUMN["u_f"]
-    u_applied = np.zeros(2)  # deviation from hover applied over the last sample
-    v_cmd = np.zeros(2)
-    status, message = "ok", ""
-    k = 0
+
+def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int = 1,
+              check_every: int = 50) -> list[Result]:
+    """Run several loops in lockstep, one plant each; the control math of all runs is one matrix
+    product per sample. The loops must share the sample time, the stop time and the structure
+    of their controllers (observer on or off, quantisation, noise).
+
+    `record_every`: keep every n-th sample (and the last); `check_every`: samples between the
+    divergence checks (a diverged run is still cut at its first sample out of range when every
+    sample is recorded).
+    """
+    compiled = [compile_loop(loop) for loop in loops]
+    first = loops[0]
+    R, n, Ts = len(loops), first.n_samples, first.sample_time
+    for loop, c in zip(loops, compiled, strict=True):
+        if loop.n_samples != n or loop.sample_time != Ts or c.structure() != compiled[0].structure():
+            raise ValueError("run_loops: all loops must share sample time, stop time and the controller "
+                             "structure")
+    L = compiled[0].layout
+    times = np.arange(n) * Ts
+
+    # the working rows (one per run) and named views into them, made once
+    W = np.zeros((R, L.width))
+    Y, INPUTS = W[:, L.y:L.y + 6], W[:, L.V:L.V + 5]
+    # per-sample views; for a single run, 1-D ones (numpy's small-array overhead is per dimension)
+    def per_run(a: np.ndarray) -> np.ndarray:
+        return a[0] if R == 1 else a
+
+    Y3, C, XG = per_run(W[:, L.y:L.y + 3]), per_run(W[:, L.counts:L.counts + 3]), per_run(W[:, L.xc:L.g + 2])
+    S, OUT = per_run(W[:, L.s]), per_run(W[:, L.out:L.width])
+    XG_next, CMD = per_run(W[:, L.out:L.cmd]), per_run(W[:, L.cmd:L.cmd + 2])
+    V, EXO = per_run(W[:, L.V:L.V + 2]), per_run(W[:, L.dist:L.r + 2])
+    W[:, L.one] = 1.0
+    for i, c in enumerate(compiled):
+        W[i, L.V:L.V + 2] = c.u0  # "previous" voltage: hover
+        W[i, L.xc:L.xc + L.nc] = c.x0
+        Y[i] = plants[i].outputs()
+
+    # signals known in advance: disturbances and references, per sample and run
+    exo = np.zeros((n, R, 5))
+    for i, loop in enumerate(loops):
+        for name, signal in loop.disturbances.items():
+            exo[:, i, PLANT_INPUTS.index(name) - 2] = signal.sample(times)
+        exo[:, i, 3:5] = loop.reference.sample(times)
+
+    same_F = all(np.array_equal(c.F, compiled[0].F) for c in compiled)
+    FT = compiled[0].F.T.copy() if same_F else np.stack([c.F.T for c in compiled])
+    S_mm, OUT_mm = (S, OUT) if same_F else (S[:, None, :], OUT[:, None, :])
+    q = np.array([c.q for c in compiled])
+    hi = per_run(np.array([[c.v_max, c.v_max] for c in compiled]))
+    lo = -hi
+    q_k = per_run(q)
+    quantised, noisy = compiled[0].quantised, compiled[0].structure()[2]
+    offset = np.repeat((q / 2.0)[None], 4096, axis=0)  # (block, R, 3): half a count (+ noise)
+    rngs = [np.random.default_rng(c.seed) for c in compiled]
+    if not compiled[0].observer:  # derivative filter starts at rest on the first measurement
+        meas0 = q * np.floor(Y[:, :3] / q + 0.5) if quantised else Y[:, :3].copy()
+        W[:, L.xc + 3:L.xc + 6] = meas0
+
+    kept = np.unique(np.r_[np.arange(0, n, record_every), n - 1])
+    data = np.zeros((len(kept), R, L.width))
+    slot_array = np.full(n, -1)
+    slot_array[kept] = np.arange(len(kept))
+    slot = slot_array.tolist()  # list indexing is cheaper than numpy's per sample
+    stepper = _stepper(plants, INPUTS, Y)
+    step_all = stepper.step
+    limits = np.array([[lp.max_angle, lp.max_angle, np.inf, lp.max_rate, lp.max_rate, lp.max_rate]
+                       for lp in loops])
+    outcome = _Outcome(n, loops)
+    add, divide, floor, matmul = np.add, np.divide, np.floor, np.matmul
+    minimum, maximum = np.minimum, np.maximum
+    exo = exo[:, 0] if R == 1 else exo
+    offset_k = offset[:, 0] if R == 1 else offset
+    noise_row = offset_k[0]
+
     for k in range(n):
-        row = data[k]
-        y = plant.outputs()
-        row[c_out:c_out + 6] = y
-        if not (abs(y[0]) <= max_angle and abs(y[1]) <= max_angle
-                and abs(y[3]) <= max_rate and abs(y[4]) <= max_rate and abs(y[5]) <= max_rate
-                and math.isfinite(y[2])):
-            status = "diverged"
-            message = (f"diverged at t = {times[k]:.6g} s: elevation {y[0]:.4g} rad, pitch {y[1]:.4g} rad "
-                       f"(limits |angle| <= {max_angle:.4g} rad, |rate| <= {max_rate:.4g} rad/s)")
-            break
-        y_meas = sensor.step(y[:3])
-        row[c_meas:c_meas + 3] = y_meas
-        r = row[c_ref:c_ref + 2]
-        if observer is not None:
-            x_hat = observer.step(y_meas, u_applied)
-            row[c_est:c_est + 7] = x_hat
-            u = servo.step(r, y_meas, x_hat)
-            comp = compensator.step(x_hat[6])
+        if k % 4096 == 0 and noisy:
+            for i, c in enumerate(compiled):
+                offset[:, i] = noise_block(rngs[i], c.noise_std) + q[i] / 2.0
+        if k % check_every == 0 or k == n - 1:
+            for bad in np.nonzero(~(np.abs(Y) <= limits).all(axis=1))[0].tolist():
+                outcome.diverge(bad, k, times[k], Y[bad])
+            if outcome.all_ended():
+                break
+        # sensor
+        if quantised:
+            if noisy:
+                noise_row = offset_k[k % 4096]
+            add(Y3, noise_row, out=C)
+            divide(C, q_k, out=C)
+            floor(C, out=C)
         else:
-            u = servo.step(r, y_meas)
-            comp = 0.0
-        v_cmd[0] = u0 + u[0] + comp
-        v_cmd[1] = u0 + u[1] + comp
-        v = saturation.step(v_cmd)
-        u_applied[0] = v[0] - u0
-        u_applied[1] = v[1] - u0
-        row[c_u] = u[0]
-        row[c_u + 1] = u[1]
-        row[c_u + 2] = comp
-        row[c_u + 3] = v_cmd[0]
-        row[c_u + 4] = v_cmd[1]
-        row[c_u + 5] = v[0]
-        row[c_u + 6] = v[1]
+            C[...] = Y3
+        # observer or derivative filter, servo, compensation: one product; then the amplifier limit
+        EXO[...] = exo[k]
+        matmul(S_mm, FT, out=OUT_mm)
+        XG[...] = XG_next
+        minimum(CMD, hi, out=V)
+        maximum(V, lo, out=V)
+        j = slot[k]
+        if j >= 0:
+            data[j] = W
         if k == n - 1:
             break
-        u_in = inputs[k]
-        u_in[0] = v[0]
-        u_in[1] = v[1]
-        try:
-            plant.step(times[k], Ts, u_in)
-        except PlantError as exc:
-            status, message = "error", f"plant error at t = {times[k]:.6g} s: {exc}"
-            k += 1
-            break
-    if status != "ok":
-        data = data[:k]
-    return Result(data, status, message)
+        if step_all(k * Ts, Ts) >= 0:
+            for i in range(R):
+                if _failed(stepper, i):
+                    outcome.fail(i, k + 1, f"plant error at t = {times[k]:.6g} s: "
+                                 f"{_failure_message(stepper, plants[i], i)}")
+            if outcome.all_ended():
+                break
+
+    results = []
+    for i in range(R):
+        rows, row_times = data[:, i, :], times[kept]
+        valid = kept < outcome.ended[i]
+        if outcome.status[i] == "diverged" and record_every == 1:
+            # cut at the first sample out of range, as a check at every sample would
+            out_of_range = ~(np.abs(rows[:, :6]) <= limits[i]).all(axis=1) & (kept <= outcome.ended[i])
+            if out_of_range.any():
+                cut = int(np.argmax(out_of_range))
+                valid = np.arange(len(kept)) < cut
+                outcome.message[i] = _diverged_message(row_times[cut], rows[cut], loops[i])
+        results.append(Result(_signals(rows[valid], row_times[valid], compiled[i]), outcome.status[i],
+                              outcome.message[i]))
+    return results
+
+
+class _Outcome:
+    """Per run: the first sample that is no longer valid, the status and its message."""
+
+    def __init__(self, n: int, loops: Sequence[Loop]) -> None:
+        self.n, self.loops = n, loops
+        self.ended = np.full(len(loops), n)
+        self.status = ["ok"] * len(loops)
+        self.message = [""] * len(loops)
+
+    def diverge(self, i: int, k: int, t: float, y: np.ndarray) -> None:
+        if self.ended[i] == self.n:
+            self.ended[i], self.status[i] = k, "diverged"
+            self.message[i] = _diverged_message(t, y, self.loops[i])
+
+    def fail(self, i: int, k: int, message: str) -> None:
+        if self.ended[i] == self.n:
+            self.ended[i], self.status[i], self.message[i] = k, "error", message
+
+    def all_ended(self) -> bool:
+        return bool((self.ended < self.n).all())
+
+
+def _diverged_message(t: float, y: np.ndarray, loop: Loop) -> str:
+    return (f"diverged at t = {t:.6g} s: elevation {y[0]:.4g} rad, pitch {y[1]:.4g} rad "
+            f"(limits |angle| <= {loop.max_angle:.4g} rad, |rate| <= {loop.max_rate:.4g} rad/s)")
+
+
+def _failed(stepper: Any, i: int) -> bool:
+    if isinstance(stepper, _PythonStepper):
+        return i in stepper.failures
+    return int(stepper.status(i)) > 1
+
+
+def _failure_message(stepper: Any, plant: Plant, i: int) -> str:
+    if isinstance(stepper, _PythonStepper):
+        return stepper.failures[i]
+    messages = getattr(plant, "messages", [])
+    return " | ".join(messages[-3:]) or "the FMU returned an error status"
+
+
+def _signals(rows: np.ndarray, times: np.ndarray, c: CompiledLoop) -> np.ndarray:
+    """The recorded working rows as the columns of SIGNALS."""
+    L = c.layout
+    out = np.zeros((len(rows), len(SIGNALS)))
+    out[:, COLUMN["time"]] = times
+    out[:, COLUMN["elevation"]:COLUMN["elevation"] + 6] = rows[:, L.y:L.y + 6]
+    out[:, COLUMN["elevation_meas"]:COLUMN["elevation_meas"] + 3] = rows[:, L.counts:L.counts + 3] * c.q
+    out[:, COLUMN["elevation_ref"]:COLUMN["elevation_ref"] + 2] = rows[:, L.r:L.r + 2]
+    comp = np.zeros(len(rows))
+    if c.observer:
+        out[:, COLUMN["elevation_est"]:COLUMN["elevation_est"] + 7] = rows[:, L.xc:L.xc + 7]
+        comp = c.compensation_gain * rows[:, L.xc + 6]
+    cmd = rows[:, L.cmd:L.cmd + 2]
+    out[:, COLUMN["u_f"]] = cmd[:, 0] - c.u0 - comp
+    out[:, COLUMN["u_b"]] = cmd[:, 1] - c.u0 - comp
+    out[:, COLUMN["V_comp"]] = comp
+    out[:, COLUMN["V_f_cmd"]:COLUMN["V_f_cmd"] + 2] = cmd
+    out[:, COLUMN["V_f"]:COLUMN["V_f"] + 2] = rows[:, L.V:L.V + 2]
+    out[:, COLUMN["w_d"]:COLUMN["w_d"] + 3] = rows[:, L.dist:L.dist + 3]
+    return out

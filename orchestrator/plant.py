@@ -246,6 +246,17 @@ class FMUPlant:
         if self._get(*self._get_args) > 1:
             self._fail("getting outputs", t)
 
+    def native_spec(self) -> dict[str, Any]:
+        """What the lockstep helper needs to step this instance (orchestrator.native)."""
+        c = ctypes
+        return {
+            "component": self._component.value, "version": self.version,
+            "set_real": c.cast(self._set, c.c_void_p).value,
+            "do_step": c.cast(self._do_step, c.c_void_p).value,
+            "get_real": c.cast(self._get, c.c_void_p).value,
+            "vr_in": self._vr_in, "vr_out": self._vr_out, "in_index": [int(i) for i in self._input_index],
+        }
+
     def _read(self) -> None:
         self._check(self._get(*self._get_args), "get outputs")
 

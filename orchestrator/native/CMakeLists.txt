@@ -1,0 +1,11 @@
+# The lockstep helper of the orchestrator (not part of any FMU): one call steps many FMU instances.
+cmake_minimum_required(VERSION 3.16)
+project(heli_lockstep C)
+set(CMAKE_C_STANDARD 99)
+set(CMAKE_C_STANDARD_REQUIRED ON)
+set(CMAKE_C_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+add_library(heli_lockstep SHARED lockstep.c)
+target_compile_options(heli_lockstep PRIVATE -Wall -Wextra -Werror -Wpedantic -Wmissing-prototypes)
