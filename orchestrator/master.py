@@ -200,9 +200,11 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
             exo[:, i, PLANT_INPUTS.index(name) - 2] = signal.sample(times)
         exo[:, i, 3:5] = loop.reference.sample(times)
 
-    same_F = all(np.array_equal(c.F, compiled[0].F) for c in compiled)
-    FT = compiled[0].F.T.copy() if same_F else np.stack([c.F.T for c in compiled])
-    S_mm, OUT_mm = (S, OUT) if same_F else (S[:, None, :], OUT[:, None, :])
+    # One product per run, F^T as a transposed view: numpy then takes its own loop (no BLAS),
+    # so a run's numbers do not depend on how many runs share the product, nor on their order.
+    F3 = np.stack([c.F for c in compiled])
+    FT, S_mm, OUT_mm = ((F3[0].T, S, OUT) if R == 1 else
+                        (F3.transpose(0, 2, 1), S[:, None, :], OUT[:, None, :]))
     q = np.array([c.q for c in compiled])
     hi = per_run(np.array([[c.v_max, c.v_max] for c in compiled]))
     lo = -hi

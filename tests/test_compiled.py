@@ -96,7 +96,8 @@ def test_compiled_loop_equals_the_blocks(observer: bool, noise: bool) -> None:
 
 
 def test_lockstep_equals_separate_runs() -> None:
-    """Runs with different plants and designs advanced together equal the runs alone."""
+    """Runs with different plants and designs advanced together equal the runs alone, bitwise:
+    a run's numbers do not depend on the group it ran in."""
     variants = [({}, "nominal", "exact"), ({"M_w": 2.0}, "nominal", "off"),
                 ({"K_t": 0.13, "tau_m": 0.05}, "nominal", "paper-eq14"), ({"b_e": 0.5}, "nominal", "exact")]
     alone = [run_loop(fmu(p, f"a{i}"), make_loop(mode=m, params=s)).data
@@ -105,7 +106,7 @@ def test_lockstep_equals_separate_runs() -> None:
                          [make_loop(mode=m, params=s) for _, s, m in variants])
     for a, b in zip(alone, together, strict=True):
         assert b.status == "ok"
-        assert np.abs(a - b.data).max() < 1e-12
+        assert np.array_equal(a, b.data)
     assert np.abs(together[0].data - together[1].data).max() > 1e-3
 
 
@@ -117,7 +118,7 @@ def test_failing_and_diverging_runs_leave_the_others_alone() -> None:
     results = run_loops([fmu(name="g"), fmu(name="u"), fmu(name="b")], [good, unstable, big])
     reference = run_loop(fmu(name="r"), make_loop(stop_time=4.0))
     assert results[0].status == "ok"
-    assert np.allclose(results[0].data, reference.data, rtol=1e-12, atol=1e-12)
+    assert np.array_equal(results[0].data, reference.data)
     assert results[1].status == "diverged" and "diverged at t =" in results[1].message
     assert results[2].status == "error" and "t = 1" in results[2].message, results[2].message
     for r in results:
