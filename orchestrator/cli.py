@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .errors import Heli3DoFError
+
+if TYPE_CHECKING:
+    from .metrics import Metrics
 
 
 def _build_fmu(args: argparse.Namespace) -> None:
@@ -23,10 +29,58 @@ def _info(args: argparse.Namespace) -> None:
     dump(args.fmu)
 
 
-def _demo(args: argparse.Namespace) -> None:
+def _demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
-    run_demo(Path(args.out))
+    return 0 if run_demo(Path(args.out)) else 1
+
+
+def _run(args: argparse.Namespace) -> int:
+    import time
+
+    from .metrics import compute_metrics
+    from .results_io import write_scenario_run
+    from .scenario import load_scenario, run_scenario
+
+    scenario = load_scenario(args.scenario)
+    start = time.perf_counter()
+    result = run_scenario(scenario)
+    wall = time.perf_counter() - start
+    metrics = compute_metrics(result)
+    try:
+        folder = write_scenario_run(Path(args.out), scenario, result, metrics, wall)
+    except OSError as exc:
+        raise Heli3DoFError(f"cannot write the results into {args.out}: {exc}") from None
+    print(summary_text(scenario.name, metrics, wall))
+    print(f"  files: {folder}{os.sep}")
+    return 0 if result.status == "ok" else 1
+
+
+def summary_text(name: str, m: Metrics, wall: float) -> str:
+    """The few lines `heli3dof run` prints about a run."""
+    def num(v: float | None, unit: str, fmt: str = ".4g") -> str:
+        return "n/a" if v is None or not math.isfinite(v) else f"{v:{fmt}} {unit}"
+
+    lines = [f"{name}: {m.status}, t_end {m.t_end:g} s ({wall:.2f} s wall)"]
+    if m.message:
+        lines.append(f"  {m.message}")
+    settle = "not settled" if m.settling_time is None else num(m.settling_time, "s")
+    lines += [
+        f"  disturbance onset {m.onset:g} s; peak elevation deviation "
+        f"{num(m.peak_elevation_deviation, 'rad')} at {num(m.peak_time, 's')} "
+        f"(dip {num(m.elevation_dip, 'rad')})",
+        f"  settling time {settle} (band {num(m.settling_band, 'rad', '.3g')})",
+        f"  final w_d estimate {num(m.final_w_d_est, 'N.m')} (applied {num(m.final_w_d, 'N.m')})",
+        f"  peak |voltage| {num(m.peak_voltage, 'V')}, saturated {m.time_saturated:g} s",
+    ]
+    return "\n".join(lines)
+
+
+def _design(args: argparse.Namespace) -> None:
+    from .design import design_report
+
+    print(design_report(args.params, method=args.method, sample_time=args.sample_time, as_json=args.json),
+          end="" if not args.json else "\n")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -45,18 +99,36 @@ def parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="the main job: build the FMU and run the paper's experiment")
     d.add_argument("--out", default="results", help="folder for results and figures")
     d.set_defaults(run=_demo)
+
+    r = sub.add_parser("run", help="run a scenario file; results into OUT/<scenario name>/",
+                       description="Run a scenario file (see docs/scenarios.md) and write its results "
+                                   "(CSV, MAT, JSON metrics, figures) into OUT/<scenario name>/. "
+                                   "Exit status 1 when the run diverged or the plant failed.")
+    r.add_argument("scenario", help="scenario file (.toml)")
+    r.add_argument("--out", default="results", help="results folder (default: results)")
+    r.set_defaults(run=_run)
+
+    g = sub.add_parser("design", help="print the LQ servo and observer design of a parameter set")
+    g.add_argument("--params", default="nominal", help="parameter set name or .toml path (default: nominal)")
+    g.add_argument("--method", default="riccati", choices=("riccati", "lmi"), help="LQ design method")
+    g.add_argument("--sample-time", type=float, metavar="TS", default=1e-3,
+                   help="controller sample time, s (default: 0.001)")
+    g.add_argument("--json", action="store_true", help="machine-readable JSON instead of the text report")
+    g.set_defaults(run=_design)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point: user errors print one clear message and exit 2, without a traceback."""
+    """Entry point: user errors print one clear message and exit 2, without a traceback.
+
+    A subcommand may return an exit status (e.g. `run`: 1 when the run diverged)."""
     args = parser().parse_args(argv)
     try:
-        args.run(args)
+        code = args.run(args)
     except Heli3DoFError as exc:
         print(f"heli3dof: error: {exc}", file=sys.stderr)
         return 2
-    return 0
+    return int(code or 0)
 
 
 if __name__ == "__main__":

@@ -1,55 +1,150 @@
-"""`heli3dof demo`: the main job of the README.
+"""`heli3dof demo`: the main job of the README, the paper's experiment from the shipped scenarios.
 
-For now it builds the plant FMUs, prints the FMI 2 FMU's interface and runs a short open-loop
-simulation with fmpy (hover voltage, then the paper's 0.647 N.m wind torque), writing a CSV and a
-figure. The closed-loop paper experiment replaces it once the co-simulation master lands.
+Runs, against the plant FMU (built when missing):
+- `paper-off`, `paper-eq14`, `paper-exact`: hover, 0.647 N m wind torque step at 5 s, with no
+  compensation, the paper's literal Eq. (14) and the exact conversion (paper Section 4);
+- `clay-off`, `clay-eq14`, `clay-exact`: the same with the 100 g clay mass (Section 5);
+- `elevation-step`, `travel-step`: the servo alone, observer on, no disturbance.
+
+Each run's files go to `out/<name>/` (as `heli3dof run`); the paper-style comparisons go to
+`out/`: estimated disturbance (`fig3-estimate-wind`, `fig5-estimate-clay`), elevation with and
+without compensation (`fig4-elevation-wind`, `fig6-elevation-clay`), front motor voltage
+(`fig7-front-voltage-clay`), and `summary.json` / `summary.csv`. It prints a table and checks
+the project's target: with exact compensation the elevation dip is at most half the dip without.
 """
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
-import numpy as np
-from fmpy import dump, simulate_fmu
-from fmpy.util import write_csv
+from .master import Result
+from .metrics import Metrics, compute_metrics
+from .paths import SCENARIOS
+from .plots import plot_elevations, plot_estimates, plot_front_voltage
+from .results_io import atomic_file, write_json, write_scenario_run
+from .scenario import load_scenario, run_scenario
 
-from .fmu_build import ensure_fmus
-from .params import load_parameter_set
+MODES = ("off", "eq14", "exact")
+LABELS = {"off": "no compensation", "eq14": "paper Eq. (14)", "exact": "exact compensation"}
+PAPER = tuple(f"paper-{m}" for m in MODES)
+CLAY = tuple(f"clay-{m}" for m in MODES)
+TRACKING = ("elevation-step", "travel-step")
+#: The target: dip with exact compensation <= DIP_RATIO x dip without.
+DIP_RATIO = 0.5
+#: The target: final estimate within 1 % of the applied torque.
+ESTIMATE_TOLERANCE = 0.01
 
 
-def run_demo(out: Path) -> None:
-    """Build, describe and simulate the plant open loop; results into `out`."""
+def run_one(name: str, out: Path, folder: Path = SCENARIOS) -> tuple[Result, Metrics, float]:
+    """Load `folder/<name>.toml`, run it, write its files into `out/<name>/`; (result, metrics, wall s)."""
+    scenario = load_scenario(folder / f"{name}.toml")
+    start = time.perf_counter()
+    result = run_scenario(scenario)
+    wall = time.perf_counter() - start
+    metrics = compute_metrics(result)
+    write_scenario_run(out, scenario, result, metrics, wall)
+    return result, metrics, wall
+
+
+def _row(name: str, m: Metrics, wall: float) -> str:
+    settle = "-" if m.settling_time is None else f"{m.settling_time:.2f}"
+    return (f"{name:<16} {m.status:<8} {m.elevation_dip:>10.4f} {m.peak_time:>9.3f} {settle:>9} "
+            f"{m.final_w_d_est:>10.4f} {m.final_w_d:>10.4f} {m.peak_voltage:>8.2f} {wall:>7.2f}")
+
+
+HEADER = (f"{'run':<16} {'status':<8} {'dip [rad]':>10} {'at [s]':>9} {'settle':>9} "
+          f"{'w_d est':>10} {'w_d':>10} {'|V| max':>8} {'wall':>7}")
+UNITS = (f"{'':<16} {'':<8} {'':>10} {'':>9} {'[s]':>9} {'[N.m]':>10} {'[N.m]':>10} {'[V]':>8} {'[s]':>7}")
+
+
+TRACKING_HEADER = (f"{'run':<16} {'status':<8} {'peak ε err':>11} {'ε settle':>9} {'peak λ err':>11} "
+                   f"{'λ final err':>12} {'|V| max':>8} {'wall':>7}\n"
+                   f"{'':<16} {'':<8} {'[rad]':>11} {'[s]':>9} {'[rad]':>11} {'[rad]':>12} "
+                   f"{'[V]':>8} {'[s]':>7}")
+
+
+def _tracking_row(name: str, r: Result, m: Metrics, wall: float) -> str:
+    settle = "-" if m.settling_time is None else f"{m.settling_time:.2f}"
+    travel_error = r["travel_ref"] - r["travel"]
+    return (f"{name:<16} {m.status:<8} {m.peak_elevation_deviation:>11.4f} {settle:>9} "
+            f"{abs(travel_error).max():>11.4f} {travel_error[-1]:>12.2e} {m.peak_voltage:>8.2f} {wall:>7.2f}")
+
+
+def run_demo(out: Path, scenarios: Path = SCENARIOS) -> bool:
+    """Run every demo scenario (from the folder `scenarios`), write the figures and the summary into
+    `out`; True if the checks pass."""
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    fmus = ensure_fmus()
-    dump(str(fmus[2]))
-    u0 = load_parameter_set("nominal").u0
-    signals = np.array([(0.0, u0, u0, 0.0, 0.0, 0.0), (1.0, u0, u0, 0.647, 0.0, 0.0),
-                        (3.0, u0, u0, 0.647, 0.0, 0.0)],
-                       dtype=[(n, float) for n in ("time", "V_f", "V_b", "w_d", "w_p", "w_t")])
-    result = simulate_fmu(str(fmus[2]), stop_time=3.0, output_interval=0.01, input=signals,
-                          output=["elevation", "pitch", "travel", "elevation_rate"])
-    csv = out / "open_loop.csv"
-    write_csv(str(csv), result)
-    print(f"open loop, hover voltage {u0:.4f} V, 0.647 N.m wind torque from t = 1 s:")
-    print(f"  elevation at 3 s: {result['elevation'][-1]:.4f} rad (falls without control)")
-    print(f"  results: {csv}")
-    _plot(result, out / "open_loop.png")
+    start = time.perf_counter()
+    runs: dict[str, tuple[Result, Metrics, float]] = {}
+    print("disturbance rejection at hover (dip: largest elevation drop below the reference after the onset)")
+    print(HEADER)
+    print(UNITS)
+    for name in (*PAPER, *CLAY):
+        runs[name] = run_one(name, out, scenarios)
+        print(_row(name, runs[name][1], runs[name][2]), flush=True)
+    print("\nservo tracking (observer on, no disturbance; error = reference - angle)")
+    print(TRACKING_HEADER)
+    for name in TRACKING:
+        runs[name] = run_one(name, out, scenarios)
+        result, m, wall = runs[name]
+        print(_tracking_row(name, result, m, wall), flush=True)
+
+    def series(names: tuple[str, ...]) -> list[tuple[str, Result]]:
+        return [(LABELS[n.split("-", 1)[1]], runs[n][0]) for n in names]
+
+    figures = [
+        plot_estimates(series(PAPER), out / "fig3-estimate-wind.png",
+                       "Estimated disturbance, 0.647 N·m wind torque at 5 s (paper Fig. 3)"),
+        plot_elevations(series(PAPER), out / "fig4-elevation-wind.png",
+                        "Elevation with and without compensation, wind torque (paper Fig. 4)"),
+        plot_estimates(series(CLAY), out / "fig5-estimate-clay.png",
+                       "Estimated disturbance, 100 g clay mass at 5 s (paper Fig. 5)"),
+        plot_elevations(series(CLAY), out / "fig6-elevation-clay.png",
+                        "Elevation with and without compensation, clay mass (paper Fig. 6)"),
+        plot_front_voltage(series(CLAY), out / "fig7-front-voltage-clay.png",
+                           "Front motor voltage, clay mass (paper Fig. 7)"),
+    ]
+
+    print()
+    ok = True
+    checks: dict[str, dict[str, float | bool]] = {}
+    for case, names in (("wind", PAPER), ("clay", CLAY)):
+        dips = {m: runs[n][1].elevation_dip for m, n in zip(MODES, names, strict=True)}
+        ratio = dips["exact"] / dips["off"] if dips["off"] > 0 else float("inf")
+        estimates = {m: runs[n][1].final_w_d_est for m, n in zip(MODES, names, strict=True)}
+        applied = runs[names[0]][1].final_w_d
+        worst = max(abs(e - applied) / applied for e in estimates.values())
+        passed = ratio <= DIP_RATIO and worst <= ESTIMATE_TOLERANCE
+        ok = ok and passed
+        checks[case] = {**{f"dip_{m}": d for m, d in dips.items()}, "ratio_exact_off": ratio,
+                        **{f"w_d_est_{m}": e for m, e in estimates.items()}, "w_d_applied": applied,
+                        "worst_estimate_error": worst, "passed": passed}
+        verdict = f"<= {DIP_RATIO}: PASS" if ratio <= DIP_RATIO else f"> {DIP_RATIO}: FAIL"
+        print(f"{case}: dip off {dips['off']:.4f} rad, paper-eq14 {dips['eq14']:.4f} rad, "
+              f"exact {dips['exact']:.4f} rad; exact/off = {ratio:.3f} ({verdict})")
+        print(f"{'':6}final estimates {', '.join(f'{m} {e:.4f}' for m, e in estimates.items())} N.m "
+              f"vs {applied:.4f} N.m applied: worst {100 * worst:.2f} % "
+              f"({'PASS' if worst <= ESTIMATE_TOLERANCE else 'FAIL'}, target 1 %)")
+
+    _write_summary(out, runs, checks)
+    print()
+    for path in figures:
+        print(f"figure: {path}")
+    print(f"runs: {out}/<name>/   summary: {out / 'summary.csv'}, {out / 'summary.json'}")
+    print(f"demo {'passed' if ok else 'FAILED'} in {time.perf_counter() - start:.1f} s")
+    return ok
 
 
-def _plot(result: np.ndarray, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    ax.plot(result["time"], result["elevation"], label="elevation")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("angle [rad]")
-    ax.set_title("Open loop: hover voltage, wind torque step at t = 1 s")
-    ax.grid(True)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    print(f"  figure: {path}")
+def _write_summary(out: Path, runs: dict[str, tuple[Result, Metrics, float]],
+                   checks: dict[str, dict[str, float | bool]]) -> None:
+    fields = list(next(iter(runs.values()))[1].to_dict())
+    with atomic_file(out / "summary.csv") as f:
+        f.write(",".join(["run", *fields, "wall_time"]) + "\n")
+        for name, (_, m, wall) in runs.items():
+            values = [("" if v is None else str(v)) for v in m.to_dict().values()]
+            f.write(",".join([name, *(v.replace(",", ";") for v in values), repr(wall)]) + "\n")
+    write_json(out / "summary.json", {
+        "runs": {name: {**m.to_dict(), "wall_time": wall} for name, (_, m, wall) in runs.items()},
+        "checks": checks})
