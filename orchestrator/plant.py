@@ -181,6 +181,15 @@ class FMUPlant:
                                 c.byref(self._last_time))
 
     # ---- life cycle ------------------------------------------------------------------------
+    def configure(self, parameters: Mapping[str, float],
+                  initial_inputs: Sequence[float] | None = None) -> None:
+        """Reuse this instance for another run: new start values, then `reset`."""
+        self.parameters, self.skipped_parameters = {}, []
+        self._select_parameters(parameters)
+        if initial_inputs is not None:
+            self._initial_inputs = list(initial_inputs)
+        self.reset()
+
     def reset(self) -> None:
         """Back to a freshly initialised plant at t = 0 with the parameter set applied."""
         try:

@@ -134,3 +134,13 @@ def test_record_every_keeps_every_nth_sample_and_the_last() -> None:
     sparse = run_loops([fmu(name="s")], [make_loop(stop_time=1.0)], record_every=7)[0].data
     kept = sorted(set(range(0, 1001, 7)) | {1000})
     assert np.array_equal(sparse, full[kept])
+
+
+def test_reused_instance_equals_a_fresh_one() -> None:
+    """configure() (new parameters, reset) gives bitwise the run of a fresh instance."""
+    plant = fmu({"M_w": 2.1}, "reused")
+    run_loop(plant, make_loop(stop_time=1.0))
+    plant.configure({**P.values, "K_t": 0.125}, HOVER)
+    again = run_loop(plant, make_loop(stop_time=1.0)).data
+    fresh = run_loop(fmu({"K_t": 0.125}, "fresh"), make_loop(stop_time=1.0)).data
+    assert np.array_equal(again, fresh)
