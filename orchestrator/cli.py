@@ -52,6 +52,8 @@ def _run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise Heli3DoFError(f"cannot write the results into {args.out}: {exc}") from None
     print(summary_text(scenario.name, metrics, wall))
+    for note in result.notes:
+        print(f"  note: {note}")
     print(f"  files: {folder}{os.sep}")
     return 0 if result.status == "ok" else 1
 

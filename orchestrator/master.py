@@ -108,6 +108,7 @@ class Result:
     status: str = "ok"
     message: str = ""
     units: dict[str, str] = field(default_factory=lambda: dict(SIGNALS))
+    notes: list[str] = field(default_factory=list)  # things the user should know (e.g. skipped parameters)
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.data[:, COLUMN[name]]

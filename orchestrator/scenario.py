@@ -674,4 +674,8 @@ def run_scenario(scenario: Scenario) -> Result:
     base = scenario.file.parent if scenario.file else None
     with FMUPlant(resolve_fmu(scenario.plant.fmu, base), params.values,
                   variable_map=scenario.plant.variables, initial_inputs=hover) as plant:
-        return run_loop(plant, loop)
+        result = run_loop(plant, loop)
+        if plant.skipped_parameters:
+            result.notes.append(f"the plant FMU has no parameter {', '.join(plant.skipped_parameters)}: "
+                                "those values of the parameter set were not applied")
+        return result
