@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
+from numpy._core.umath import clip  # the ufunc: np.clip's wrapper costs 2 us per call
 
 from .blocks import Compensator, DisturbanceObserver, LQServo, Reference, Saturation, Sensor, Signal
 from .compiled import CompiledLoop, compile_loop, noise_block
@@ -126,11 +127,12 @@ class Result:
 class _PythonStepper:
     """Steps plants that are not FMUs (the monolithic reference) one by one."""
 
-    def __init__(self, plants: Sequence[Plant], inputs: np.ndarray, outputs: np.ndarray) -> None:
-        self.plants, self.inputs, self.outputs = list(plants), inputs, outputs
+    def __init__(self, plants: Sequence[Plant], inputs: np.ndarray, outputs: np.ndarray, h: float) -> None:
+        self.plants, self.inputs, self.outputs, self.h = list(plants), inputs, outputs, h
         self.failures: dict[int, str] = {}
 
-    def step(self, t: float, h: float) -> int:
+    def step(self, t: float) -> int:
+        h = self.h
         first = -1
         for i, plant in enumerate(self.plants):
             if i in self.failures:
@@ -144,12 +146,12 @@ class _PythonStepper:
         return first
 
 
-def _stepper(plants: Sequence[Plant], inputs: np.ndarray, outputs: np.ndarray) -> Any:
+def _stepper(plants: Sequence[Plant], inputs: np.ndarray, outputs: np.ndarray, h: float) -> Any:
     if all(hasattr(p, "native_spec") for p in plants):
         from .native import NativeStepper
 
-        return NativeStepper(plants, inputs, outputs)
-    return _PythonStepper(plants, inputs, outputs)
+        return NativeStepper(plants, inputs, outputs, h)
+    return _PythonStepper(plants, inputs, outputs, h)
 
 
 def run_loop(plant: Plant, loop: Loop) -> Result:
@@ -222,19 +224,18 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
     slot_array = np.full(n, -1)
     slot_array[kept] = np.arange(len(kept))
     slot = slot_array.tolist()  # list indexing is cheaper than numpy's per sample
-    stepper = _stepper(plants, INPUTS, Y)
+    stepper = _stepper(plants, INPUTS, Y, Ts)
     step_all = stepper.step
     limits = np.array([[lp.max_angle, lp.max_angle, np.inf, lp.max_rate, lp.max_rate, lp.max_rate]
                        for lp in loops])
     outcome = _Outcome(n, loops)
-    add, divide, floor, matmul = np.add, np.divide, np.floor, np.matmul
-    minimum, maximum = np.minimum, np.maximum
+    add, floor_divide, matmul = np.add, np.floor_divide, np.matmul
     exo = exo[:, 0] if R == 1 else exo
     offset_k = offset[:, 0] if R == 1 else offset
     noise_row = offset_k[0]
 
     for k in range(n):
-        if k % 4096 == 0 and noisy:
+        if noisy and k % 4096 == 0:
             for i, c in enumerate(compiled):
                 offset[:, i] = noise_block(rngs[i], c.noise_std) + q[i] / 2.0
         if k % check_every == 0 or k == n - 1:
@@ -247,22 +248,20 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
             if noisy:
                 noise_row = offset_k[k % 4096]
             add(Y3, noise_row, out=C)
-            divide(C, q_k, out=C)
-            floor(C, out=C)
+            floor_divide(C, q_k, out=C)
         else:
             C[...] = Y3
         # observer or derivative filter, servo, compensation: one product; then the amplifier limit
         EXO[...] = exo[k]
         matmul(S_mm, FT, out=OUT_mm)
         XG[...] = XG_next
-        minimum(CMD, hi, out=V)
-        maximum(V, lo, out=V)
+        clip(CMD, lo, hi, out=V)
         j = slot[k]
         if j >= 0:
             data[j] = W
         if k == n - 1:
             break
-        if step_all(k * Ts, Ts) >= 0:
+        if step_all(k * Ts) >= 0:
             for i in range(R):
                 if _failed(stepper, i):
                     outcome.fail(i, k + 1, f"plant error at t = {times[k]:.6g} s: "

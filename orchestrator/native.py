@@ -18,6 +18,13 @@ SOURCE = Path(__file__).parent / "native"
 LIBRARY = BUILD / "native" / "libheli_lockstep.so"
 
 
+class HeliGroup(ctypes.Structure):
+    """Mirror of `HeliGroup` in lockstep.c."""
+
+    _fields_ = [("instances", ctypes.c_void_p), ("n", ctypes.c_size_t), ("h", ctypes.c_double),
+                ("status", ctypes.c_void_p)]
+
+
 class HeliInstance(ctypes.Structure):
     """Mirror of `HeliInstance` in lockstep.c."""
 
@@ -54,6 +61,8 @@ def library() -> ctypes.CDLL:
     lib.heli_step_all.restype = ctypes.c_int
     lib.heli_step_all.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_double, ctypes.c_double,
                                   ctypes.c_void_p]
+    lib.heli_step_group.restype = ctypes.c_int
+    lib.heli_step_group.argtypes = [ctypes.c_void_p, ctypes.c_double]
     return lib
 
 
@@ -61,7 +70,7 @@ class NativeStepper:
     """Steps FMU plants together; plant i reads its inputs from `inputs[i]` (5 values:
     V_f, V_b, w_d, w_p, w_t) and writes its six outputs to `outputs[i]`, both numpy rows."""
 
-    def __init__(self, plants: Sequence[object], inputs: np.ndarray, outputs: np.ndarray) -> None:
+    def __init__(self, plants: Sequence[object], inputs: np.ndarray, outputs: np.ndarray, h: float) -> None:
         self.plants = list(plants)
         n = len(self.plants)
         self._keep: list[object] = []
@@ -81,11 +90,12 @@ class NativeStepper:
             inst.outputs = outputs[i].ctypes.data
         self._status = (ctypes.c_int * n)()
         self.inputs, self.outputs = inputs, outputs  # keep the buffers alive
-        call, address, status = library().heli_step_all, ctypes.addressof(self._instances), self._status
+        self._group = HeliGroup(ctypes.addressof(self._instances), n, h, ctypes.addressof(self._status))
+        call, group = library().heli_step_group, ctypes.addressof(self._group)
 
-        def step(t: float, h: float) -> int:
+        def step(t: float) -> int:
             """Advance every plant from t to t + h; the index of the first failure, or -1."""
-            return int(call(address, n, t, h, status))
+            return call(group, t)  # type: ignore[no-any-return]
 
         self.step = step
 

@@ -38,7 +38,16 @@ typedef struct {
     double *outputs;            /* the run's output row */
 } HeliInstance;
 
+/* A group of instances stepped together with the same step size. */
+typedef struct {
+    const HeliInstance *instances;
+    size_t n;
+    double h;
+    int *status;  /* n statuses of the last step */
+} HeliGroup;
+
 int heli_step_all(const HeliInstance *instances, size_t n, double t, double h, int *status);
+int heli_step_group(const HeliGroup *group, double t);
 
 /* Steps every instance from t to t + h. Returns the index of the first instance whose FMU did
  * not return OK or Warning (its status in status[i]), or -1 when all succeeded. */
@@ -70,4 +79,9 @@ int heli_step_all(const HeliInstance *instances, size_t n, double t, double h, i
         if (s > 1 && first_failure < 0) first_failure = (int)i;
     }
     return first_failure;
+}
+
+/* heli_step_all for a prepared group: one pointer and the time, the cheapest call from Python. */
+int heli_step_group(const HeliGroup *group, double t) {
+    return heli_step_all(group->instances, group->n, t, group->h, group->status);
 }
