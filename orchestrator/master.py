@@ -220,7 +220,7 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
         W[:, L.xc + 3:L.xc + 6] = meas0
 
     kept = np.unique(np.r_[np.arange(0, n, record_every), n - 1])
-    data = np.zeros((len(kept), R, L.width))
+    data = np.zeros((R, len(kept), L.width))  # per run contiguous
     slot_array = np.full(n, -1)
     slot_array[kept] = np.arange(len(kept))
     slot = slot_array.tolist()  # list indexing is cheaper than numpy's per sample
@@ -229,7 +229,7 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
     limits = np.array([[lp.max_angle, lp.max_angle, np.inf, lp.max_rate, lp.max_rate, lp.max_rate]
                        for lp in loops])
     outcome = _Outcome(n, loops)
-    add, floor_divide, matmul = np.add, np.floor_divide, np.matmul
+    add, divide, floor, matmul = np.add, np.divide, np.floor, np.matmul
     exo = exo[:, 0] if R == 1 else exo
     offset_k = offset[:, 0] if R == 1 else offset
     noise_row = offset_k[0]
@@ -248,7 +248,8 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
             if noisy:
                 noise_row = offset_k[k % 4096]
             add(Y3, noise_row, out=C)
-            floor_divide(C, q_k, out=C)
+            divide(C, q_k, out=C)  # (np.floor_divide is one call, but 5x slower on many runs)
+            floor(C, out=C)
         else:
             C[...] = Y3
         # observer or derivative filter, servo, compensation: one product; then the amplifier limit
@@ -258,7 +259,7 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
         clip(CMD, lo, hi, out=V)
         j = slot[k]
         if j >= 0:
-            data[j] = W
+            data[:, j] = W
         if k == n - 1:
             break
         if step_all(k * Ts) >= 0:
@@ -271,7 +272,7 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
 
     results = []
     for i in range(R):
-        rows, row_times = data[:, i, :], times[kept]
+        rows, row_times = data[i], times[kept]
         valid = kept < outcome.ended[i]
         if outcome.status[i] == "diverged" and record_every == 1:
             # cut at the first sample out of range, as a check at every sample would
@@ -280,7 +281,8 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
                 cut = int(np.argmax(out_of_range))
                 valid = np.arange(len(kept)) < cut
                 outcome.message[i] = _diverged_message(row_times[cut], rows[cut], loops[i])
-        results.append(Result(_signals(rows[valid], row_times[valid], compiled[i]), outcome.status[i],
+        m = int(valid.sum())  # the valid samples are a prefix
+        results.append(Result(_signals(rows[:m], row_times[:m], compiled[i]), outcome.status[i],
                               outcome.message[i]))
     return results
 
@@ -326,22 +328,21 @@ def _failure_message(stepper: Any, plant: Plant, i: int) -> str:
 
 
 def _signals(rows: np.ndarray, times: np.ndarray, c: CompiledLoop) -> np.ndarray:
-    """The recorded working rows as the columns of SIGNALS."""
+    """The recorded working rows as the columns of SIGNALS (one gather, then the derived ones)."""
     L = c.layout
-    out = np.zeros((len(rows), len(SIGNALS)))
+    est = list(range(L.xc, L.xc + 7)) if c.observer else [L.one] * 7
+    source = ([L.one, *range(L.y, L.y + 6), *range(L.counts, L.counts + 3), L.r, L.r + 1, *est,
+               L.cmd, L.cmd + 1, L.one, L.cmd, L.cmd + 1, L.V, L.V + 1, L.dist, L.dist + 1, L.dist + 2])
+    out = rows[:, source]
     out[:, COLUMN["time"]] = times
-    out[:, COLUMN["elevation"]:COLUMN["elevation"] + 6] = rows[:, L.y:L.y + 6]
-    out[:, COLUMN["elevation_meas"]:COLUMN["elevation_meas"] + 3] = rows[:, L.counts:L.counts + 3] * c.q
-    out[:, COLUMN["elevation_ref"]:COLUMN["elevation_ref"] + 2] = rows[:, L.r:L.r + 2]
-    comp = np.zeros(len(rows))
+    meas = slice(COLUMN["elevation_meas"], COLUMN["elevation_meas"] + 3)
+    out[:, meas] *= c.q
     if c.observer:
-        out[:, COLUMN["elevation_est"]:COLUMN["elevation_est"] + 7] = rows[:, L.xc:L.xc + 7]
-        comp = c.compensation_gain * rows[:, L.xc + 6]
-    cmd = rows[:, L.cmd:L.cmd + 2]
-    out[:, COLUMN["u_f"]] = cmd[:, 0] - c.u0 - comp
-    out[:, COLUMN["u_b"]] = cmd[:, 1] - c.u0 - comp
+        comp = c.compensation_gain * out[:, COLUMN["w_d_est"]]
+    else:
+        out[:, COLUMN["elevation_est"]:COLUMN["w_d_est"] + 1] = 0.0
+        comp = np.zeros(len(rows))
+    out[:, COLUMN["u_f"]] -= c.u0 + comp
+    out[:, COLUMN["u_b"]] -= c.u0 + comp
     out[:, COLUMN["V_comp"]] = comp
-    out[:, COLUMN["V_f_cmd"]:COLUMN["V_f_cmd"] + 2] = cmd
-    out[:, COLUMN["V_f"]:COLUMN["V_f"] + 2] = rows[:, L.V:L.V + 2]
-    out[:, COLUMN["w_d"]:COLUMN["w_d"] + 3] = rows[:, L.dist:L.dist + 3]
     return out
