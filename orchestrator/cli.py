@@ -81,7 +81,8 @@ def summary_text(name: str, m: Metrics, wall: float) -> str:
 def _design(args: argparse.Namespace) -> None:
     from .design import design_report
 
-    print(design_report(args.params, method=args.method, sample_time=args.sample_time, as_json=args.json),
+    print(design_report(args.params, method=args.method, sample_time=args.sample_time, as_json=args.json,
+                        allow_negative_hover=args.allow_negative_hover),
           end="" if not args.json else "\n")
 
 
@@ -116,6 +117,8 @@ def parser() -> argparse.ArgumentParser:
     g.add_argument("--sample-time", type=float, metavar="TS", default=1e-3,
                    help="controller sample time, s (default: 0.001)")
     g.add_argument("--json", action="store_true", help="machine-readable JSON instead of the text report")
+    g.add_argument("--allow-negative-hover", action="store_true",
+                   help="design even when the hover voltage u0 is negative (hover needs downward thrust)")
     g.set_defaults(run=_design)
     return p
 

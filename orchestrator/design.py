@@ -403,14 +403,15 @@ def _pole_pairs(p: np.ndarray, sample_time: float | None = None) -> list[list[fl
 
 
 def design_report(params_name: str = "nominal", method: str = "riccati",
-                  sample_time: float = DEFAULT_SAMPLE_TIME, as_json: bool = False) -> str:
+                  sample_time: float = DEFAULT_SAMPLE_TIME, as_json: bool = False,
+                  allow_negative_hover: bool = False) -> str:
     """Text of `heli3dof design`: K (paper sign), G, u0 and the closed-loop poles, or JSON.
 
     JSON fields: params, method, sample_time (s), u0 (V), servo_states, observer_states,
     measured ("eps", "rho", "lam"), K, K_d (2x8, V per state unit), G, M (7x3), and poles as
     [re, im] pairs: servo_poles (1/s), servo_poles_d, observer_poles (1/s), observer_poles_d.
     """
-    d = design(params_name, method=method, sample_time=sample_time)
+    d = design(params_name, method=method, sample_time=sample_time, allow_negative_hover=allow_negative_hover)
     s, o = d.servo, d.observer
     fields = {
         "params": d.model.name, "method": s.method, "sample_time": s.sample_time, "u0": d.model.u0,

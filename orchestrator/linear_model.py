@@ -58,7 +58,8 @@ def linear_model(params: ParameterSet, allow_negative_hover: bool = False) -> Li
             f"parameter set '{params.name}': hover voltage u0 = {u0:.4g} V is not positive "
             "(paper Eq. 2: the counterweight torque M_w*L_w*g is at least the body's "
             "(M_f+M_b)*L_a*g, so hover needs downward thrust). Use a set with a lighter "
-            "counterweight, or pass allow_negative_hover=True to design for it anyway.")
+            "counterweight, or accept it explicitly (heli3dof design --allow-negative-hover; scenario key "
+            "design.allow_negative_hover = true; allow_negative_hover=True in Python).")
     if u0 == 0.0:
         raise DesignError(f"parameter set '{params.name}': hover voltage u0 = 0 V leaves the travel "
                           "axis uncontrollable (a1 = 0 in paper Eq. 6); no design is possible")
