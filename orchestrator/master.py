@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
-from numpy._core.umath import clip  # the ufunc: np.clip's wrapper costs 2 us per call
+from numpy._core.umath import clip  # type: ignore[attr-defined]  # the ufunc; np.clip's wrapper costs 2 us
 
 from .blocks import Compensator, DisturbanceObserver, LQServo, Reference, Saturation, Sensor, Signal
 from .compiled import CompiledLoop, compile_loop, noise_block

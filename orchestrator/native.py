@@ -95,7 +95,7 @@ class NativeStepper:
 
         def step(t: float) -> int:
             """Advance every plant from t to t + h; the index of the first failure, or -1."""
-            return call(group, t)  # type: ignore[no-any-return]
+            return call(group, t)
 
         self.step = step
 
