@@ -165,7 +165,7 @@ def test_demo_on_short_scenarios(tmp_path: Path, fmus: dict[int, str], capsys: p
 
     folder = tmp_path / "scenarios"
     folder.mkdir()
-    for path in SCENARIOS.glob("*.toml"):
+    for path in SCENARIOS.glob("*.toml"):  # the demo's eight and any others (not run)
         text = re.sub(r"^stop_time = .*$", "stop_time = 8.0", path.read_text(), flags=re.M)
         (folder / path.name).write_text(text.replace('"png"', '"json"'))
     assert run_demo(tmp_path / "out", folder)
@@ -176,4 +176,6 @@ def test_demo_on_short_scenarios(tmp_path: Path, fmus: dict[int, str], capsys: p
         assert (tmp_path / "out" / f"{fig}.png").stat().st_size > 10_000
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["checks"]["wind"]["passed"] and summary["checks"]["clay"]["ratio_exact_off"] <= 0.5
-    assert set(summary["runs"]) == {p.stem for p in SCENARIOS.glob("*.toml")}
+    from orchestrator.demo import CLAY, PAPER, TRACKING
+
+    assert set(summary["runs"]) == {*PAPER, *CLAY, *TRACKING}
