@@ -120,6 +120,16 @@ def parser() -> argparse.ArgumentParser:
     g.add_argument("--allow-negative-hover", action="store_true",
                    help="design even when the hover voltage u0 is negative (hover needs downward thrust)")
     g.set_defaults(run=_design)
+
+    from .identify import add_identify_arguments, identify_main
+    from .ssp import add_export_ssp_arguments, export_ssp_main
+
+    n = sub.add_parser("identify", help="estimate plant parameters from logged runs (docs/identification.md)")
+    add_identify_arguments(n)
+    n.set_defaults(run=identify_main)
+    e = sub.add_parser("export-ssp", help="the plant FMU and its parameter sets as an SSP package")
+    add_export_ssp_arguments(e)
+    e.set_defaults(run=export_ssp_main)
     return p
 
 
