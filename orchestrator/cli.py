@@ -130,6 +130,12 @@ def parser() -> argparse.ArgumentParser:
     e = sub.add_parser("export-ssp", help="the plant FMU and its parameter sets as an SSP package")
     add_export_ssp_arguments(e)
     e.set_defaults(run=export_ssp_main)
+
+    from .batch import add_batch_arguments, batch_main
+
+    s = sub.add_parser("batch", help="run a study file: many runs on a process pool or Dask (docs/batch.md)")
+    add_batch_arguments(s)
+    s.set_defaults(run=batch_main)
     return p
 
 

@@ -284,8 +284,20 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ConfigError(file, "file", "(not UTF-8)", f"a UTF-8 TOML file ({exc})") from None
     except OSError as exc:
         raise ConfigError(file, "file", str(file), f"a readable scenario file ({exc.strerror})") from None
-    top = _Table(file, "", data)
-    name = top.string("name", file.stem, allowed="a name of letters, digits, '.', '_', '-'")
+    return scenario_from_dict(data, file)
+
+
+def scenario_from_dict(data: dict[str, Any], file: Path | None = None) -> Scenario:
+    """Validate the content of a scenario file (a dict as `tomllib` reads it) into a `Scenario`.
+
+    `file` names the source in error messages and is the base of relative paths (without it:
+    the current folder, and `name` has no default). Used by `load_scenario` and by batch
+    studies, which build each run's scenario as a dict (see docs/batch.md)."""
+    where: Any = file if file is not None else "(scenario)"
+    base = file.parent if file is not None else Path.cwd()
+    top = _Table(where, "", data)
+    default_name = file.stem if file is not None else MISSING
+    name = top.string("name", default_name, allowed="a name of letters, digits, '.', '_', '-'")
     if not NAME_PATTERN.match(name):
         hint = "" if top.has("name") else "; the default, the file name, is not one: give a name"
         raise top.fail("name", name, f"a name of letters, digits, '.', '_', '-' (it names the output "
@@ -293,8 +305,8 @@ def load_scenario(path: str | Path) -> Scenario:
     description = top.string("description", "")
     stop_time = top.number("stop_time", gt=0.0, unit="s")
     plant_table = top.table("plant")
-    plant = _plant(plant_table, file.parent)
-    controller = _controller(top.table("design"), top.table("controller"), plant, plant_table, file.parent,
+    plant = _plant(plant_table, base)
+    controller = _controller(top.table("design"), top.table("controller"), plant, plant_table, base,
                              stop_time)
     observer = _observer(top.table("observer"))
     compensation = _compensation(top.table("compensation"), observer)

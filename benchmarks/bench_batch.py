@@ -1,0 +1,343 @@
+"""Batch throughput and memory, side by side in one run.
+
+    python -m benchmarks.bench_batch [--quick] [--out benchmarks/batch_results.json]
+
+1. Throughput: one Monte Carlo study (the paper's experiment, wind torque step at 1 s, plant
+   masses and K_t drawn +-20 % around the nominal design; 960 runs of 5 s at Ts = 1 ms,
+   `--quick`: 192 runs of 2 s), run by the process pool with 1 worker and with 2 workers, and by
+   a Dask LocalCluster of 2 worker processes. Repetitions are interleaved (1 worker, 2 workers,
+   dask, then again), each into a fresh folder; each figure is the median. Timed: the batch
+   without starting the workers (`BatchOutcome.compute_time`: from the first task sent, workers
+   already imported, to the last result written), and the whole `run_batch` call (start-up,
+   keys, summary) beside it. The three summaries must be byte for byte the same.
+2. Memory: a summary-only study of 10,000 runs (`--quick`: 2,000) of 0.2 s each (201 samples),
+   2 workers, in a fresh Python process so that nothing else inflates it; the same with 1,000
+   runs (`--quick`: 500) to show that memory does not grow with the number of runs. Measured:
+   the peak resident set (ru_maxrss) of the main process and of every worker process (each
+   reports its own), the main process's resident set after its imports (the floor), and, when
+   psutil is there, the peak of the sum over main + workers sampled every 50 ms (RSS, and PSS,
+   which counts shared library pages once).
+
+Targets (docs/targets.md): 2 workers at least 1.7x the throughput of 1; Dask within 15 % of the
+pool (dask / pool >= 0.85); peak RSS below 300 MB. A missed target prints MISSED; the exit status
+stays 0 (the JSON says which).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+BASE = ROOT / "scenarios" / "paper-exact.toml"
+RSS_LIMIT_MB = 300.0
+SPEEDUP_TARGET = 1.7
+DASK_TARGET = 0.85
+
+STUDY = """
+name = "{name}"
+description = "batch benchmark: paper experiment, masses and K_t +-20 %, nominal design"
+base = "{base}"
+
+[set]
+stop_time = {stop_time}
+disturbance = [{{ type = "step", time = {onset}, value = 0.647 }}]
+
+[monte_carlo]
+runs = {runs}
+seed = 2024
+design = "nominal"
+
+[[monte_carlo.draw]]
+name = "mass"
+parameters = ["M_f", "M_b", "M_w"]
+distribution = "uniform"
+low = -0.2
+high = 0.2
+
+[[monte_carlo.draw]]
+name = "thrust"
+parameters = ["K_t"]
+distribution = "uniform"
+low = -0.2
+high = 0.2
+
+[output]
+figures = false
+"""
+
+
+def study_text(name: str, runs: int, stop_time: float, onset: float) -> str:
+    return STUDY.format(name=name, base=BASE, runs=runs, stop_time=stop_time, onset=onset)
+
+
+def max_rss_mb() -> float:
+    """Peak RSS of this process (VmHWM: ru_maxrss would include the parent's peak, see batch.py)."""
+    from orchestrator.batch import _max_rss_kb
+
+    return _max_rss_kb() / 1024.0
+
+
+def machine_info() -> dict[str, Any]:
+    """Platform, CPU, versions, date (UTC), load."""
+    import dask
+    import numpy
+
+    cpu = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
+    except OSError:
+        pass
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                cwd=HERE, timeout=10).stdout.strip() or None
+    except (OSError, subprocess.TimeoutExpired):
+        commit = None
+    return {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "platform": platform.platform(), "cpu_model": cpu, "cpu_count": os.cpu_count(),
+            "cpus_usable": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
+            "load_average": list(os.getloadavg()), "python": platform.python_version(),
+            "numpy": numpy.__version__, "dask": dask.__version__, "git_commit": commit}
+
+
+# --- throughput -------------------------------------------------------------------------------
+
+CONFIGS = (("pool_1", "process", 1), ("pool_2", "process", 2), ("dask_2", "dask", 2))
+
+
+def throughput(runs: int, stop_time: float, repeats: int, work: Path) -> dict[str, Any]:
+    from orchestrator.batch import run_batch
+    from orchestrator.study import load_study
+
+    path = work / "throughput.toml"
+    path.write_text(study_text("throughput", runs, stop_time, onset=min(1.0, stop_time / 2)))
+    samples: dict[str, list[dict[str, float]]] = {name: [] for name, _, _ in CONFIGS}
+    summaries: dict[str, bytes] = {}
+    for rep in range(repeats):
+        for name, backend, workers in CONFIGS:
+            out = work / f"{name}-{rep}"
+            o = run_batch(load_study(path), out, workers=workers, backend=backend, progress=False)
+            assert o.computed == runs, (name, o.statuses)
+            samples[name].append({"compute_s": o.compute_time, "total_s": o.elapsed,
+                                  "runs_per_s": o.compute_runs_per_second,
+                                  "runs_per_s_total": o.runs_per_second})
+            summaries.setdefault(name, (out / "throughput" / "summary.csv").read_bytes())
+            print(f"  {name:<7} rep {rep + 1}: {o.compute_runs_per_second:7.1f} runs/s "
+                  f"({o.compute_time:.2f} s computing, {o.elapsed:.2f} s in all)", flush=True)
+    figures = {}
+    for name, backend, workers in CONFIGS:
+        s = samples[name]
+        figures[name] = {"backend": backend, "workers": workers,
+                         "runs_per_s": statistics.median(x["runs_per_s"] for x in s),
+                         "runs_per_s_total": statistics.median(x["runs_per_s_total"] for x in s),
+                         "compute_s": statistics.median(x["compute_s"] for x in s),
+                         "total_s": statistics.median(x["total_s"] for x in s),
+                         "run_steps_per_s": statistics.median(x["runs_per_s"] for x in s) * stop_time / 1e-3,
+                         "samples": s}
+    identical = len(set(summaries.values())) == 1
+    return {"runs": runs, "stop_time_s": stop_time, "steps_per_run": round(stop_time / 1e-3),
+            "repetitions": repeats, "figures": figures, "summaries_identical": identical}
+
+
+# --- memory -----------------------------------------------------------------------------------
+
+def _sampler(stop: threading.Event, peak: dict[str, float]) -> None:
+    """Peak of RSS and PSS summed over this process and its children, every 50 ms (psutil)."""
+    import psutil
+
+    me = psutil.Process()
+    while not stop.is_set():
+        rss = pss = 0.0
+        for p in [me, *me.children(recursive=True)]:
+            try:
+                info = p.memory_full_info()
+            except (psutil.Error, OSError):
+                continue
+            rss += info.rss / 2**20
+            pss += getattr(info, "pss", info.rss) / 2**20
+        peak["rss_sum_mb"] = max(peak.get("rss_sum_mb", 0.0), rss)
+        peak["pss_sum_mb"] = max(peak.get("pss_sum_mb", 0.0), pss)
+        stop.wait(0.05)
+
+
+def memory_child(runs: int, workers: int, out: Path) -> dict[str, Any]:
+    """In a fresh process: a summary-only study of `runs` short runs; what memory it took."""
+    from orchestrator.batch import run_batch
+    from orchestrator.study import load_study
+
+    path = out / f"memory-{runs}.toml"
+    path.write_text(study_text(f"memory-{runs}", runs, 0.2, onset=0.05))
+    study = load_study(path)
+    floor = max_rss_mb()
+    peak: dict[str, float] = {}
+    stop = threading.Event()
+    thread = None
+    try:
+        import psutil  # noqa: F401
+
+        thread = threading.Thread(target=_sampler, args=(stop, peak), daemon=True)
+        thread.start()
+    except ImportError:
+        pass
+    o = run_batch(study, out, workers=workers, progress=False)
+    stop.set()
+    if thread is not None:
+        thread.join()
+    children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0  # includes our peak
+    return {"runs": runs, "workers": workers, "stop_time_s": 0.2, "statuses": o.statuses,
+            "main_after_imports_mb": floor, "main_peak_mb": max_rss_mb(),
+            "workers_peak_mb": sorted(o.peak_rss_workers_mb.values()),
+            "largest_child_peak_mb": children, "worker_processes": len(o.peak_rss_workers_mb),
+            "sampled_sum_peak_mb": peak or None, "total_s": o.elapsed, "compute_s": o.compute_time,
+            "runs_per_s": o.compute_runs_per_second,
+            "summary_bytes": (o.folder / "summary.csv").stat().st_size}
+
+
+def memory(runs: int, workers: int, work: Path) -> dict[str, Any]:
+    proc = subprocess.run([sys.executable, "-m", "benchmarks.bench_batch", "--memory-child", str(runs),
+                           "--workers", str(workers), "--work", str(work)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=1800)
+    if proc.returncode != 0:
+        raise RuntimeError(f"memory child failed:\n{proc.stdout}\n{proc.stderr}")
+    return dict(json.loads(proc.stdout.strip().splitlines()[-1]))
+
+
+# --- report -------------------------------------------------------------------------------------
+
+def targets(t: dict[str, Any], big: dict[str, Any]) -> list[dict[str, Any]]:
+    f = t["figures"]
+    speedup = f["pool_2"]["runs_per_s"] / f["pool_1"]["runs_per_s"]
+    dask = f["dask_2"]["runs_per_s"] / f["pool_2"]["runs_per_s"]
+    worst = max([big["main_peak_mb"], *big["workers_peak_mb"]])
+    out = [
+        {"key": "pool_2_vs_pool_1", "text": "2 workers at least 1.7x the throughput of 1 worker",
+         "value": speedup, "target": f">= {SPEEDUP_TARGET}", "met": speedup >= SPEEDUP_TARGET},
+        {"key": "dask_vs_pool", "text": "Dask LocalCluster (2 workers) within 15 % of the pool (2 workers)",
+         "value": dask, "target": f">= {DASK_TARGET}", "met": dask >= DASK_TARGET},
+        {"key": "peak_rss_per_process", "text": f"{big['runs']:,}-run summary-only study: peak RSS of the "
+         "main process and of each worker below 300 MB", "value": worst, "target": f"< {RSS_LIMIT_MB:g} MB",
+         "met": worst < RSS_LIMIT_MB},
+    ]
+    for x in out:
+        x["verdict"] = "met" if x["met"] else "MISSED"
+    return out
+
+
+def markdown(r: dict[str, Any]) -> str:
+    m, t = r["machine"], r["throughput"]
+    small, big = r["memory"]["small"], r["memory"]["large"]
+    lines = [
+        "# Batch benchmark results", "",
+        f"`python -m benchmarks.bench_batch{' --quick' if r['mode'] == 'quick' else ''}`, {m['date']}. "
+        f"Machine: {m['cpu_model']}, {m['cpus_usable']} usable CPUs, {m['platform']}; Python {m['python']}, "
+        f"numpy {m['numpy']}, dask {m['dask']}; load average at start "
+        f"{', '.join(f'{x:.2f}' for x in m['load_average'])}.", "",
+        "## Throughput", "",
+        f"Study: the paper's experiment under mass and thrust-factor mismatch (+-20 %, nominal design), "
+        f"{t['runs']} Monte Carlo runs of {t['stop_time_s']:g} s at Ts = 1 ms ({t['steps_per_run']} steps "
+        f"each), summary only; median of {t['repetitions']} interleaved repetition(s). *Computing*: the "
+        "batch with the workers already started (first task sent to last result on disk); *in all*: the "
+        "whole `run_batch` call, worker start-up included.", "",
+        "| configuration | runs/s computing | run-steps/s | s computing | runs/s in all | s in all |",
+        "| --- | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for name, f in t["figures"].items():
+        lines.append(f"| {name} ({f['backend']}, {f['workers']} worker{'s' if f['workers'] > 1 else ''}) | "
+                     f"{f['runs_per_s']:.1f} | {f['run_steps_per_s']:,.0f} | {f['compute_s']:.2f} | "
+                     f"{f['runs_per_s_total']:.1f} | {f['total_s']:.2f} |")
+    lines += ["", f"Summaries of the three configurations byte for byte identical: "
+                  f"**{'yes' if t['summaries_identical'] else 'NO'}**.", "",
+              "## Memory", "",
+              "Summary-only studies of 0.2 s runs (201 samples each), 2 worker processes (replaced "
+              "every 500 tasks of 16 runs, the default), each in a fresh Python process. Peak RSS is "
+              "each process's own high-water mark (`VmHWM`; `ru_maxrss` of a process started by "
+              "vfork + exec includes its parent's peak); the sampled sums add main and workers every "
+              "50 ms (PSS counts shared library pages once).", "",
+              "| runs | main after imports MB | main peak MB | worker peaks MB | worker processes | "
+              "sampled peak RSS sum MB | sampled peak PSS sum MB | runs/s | s in all |",
+              "| ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |"]
+    for x in (small, big):
+        sampled = x["sampled_sum_peak_mb"] or {}
+        rss_sum, pss_sum = sampled.get("rss_sum_mb", float("nan")), sampled.get("pss_sum_mb", float("nan"))
+        lines.append(f"| {x['runs']:,} | {x['main_after_imports_mb']:.0f} | {x['main_peak_mb']:.0f} | "
+                     f"{', '.join(f'{v:.0f}' for v in x['workers_peak_mb'])} | {x['worker_processes']} | "
+                     f"{rss_sum:.0f} | {pss_sum:.0f} | {x['runs_per_s']:.0f} | {x['total_s']:.1f} |")
+    lines += ["", "## Targets", "", "| target | value | wanted | verdict |", "| --- | ---: | ---: | --- |"]
+    for x in r["targets"]:
+        unit = " MB" if "rss" in x["key"] else ""
+        lines.append(f"| {x['text']} | {x['value']:.2f}{unit} | {x['target']} | {x['verdict']} |")
+    growth = r["memory"]["main_growth_kb_per_run"]
+    lines += ["", "Each process's floor is its imports (python-control pulls in scipy.signal and "
+                  "matplotlib: about 135 MB before any run; writing the Parquet summary imports pyarrow, "
+                  "about 47 MB more). Results are streamed to disk per task: workers keep none, the main "
+                  "process keeps each run's key and the place of its result on disk. Between the small "
+                  f"and the large study the main process's peak grows by {growth:.2f} kB per run.", ""]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_batch", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="small studies, one repetition (a smoke run)")
+    parser.add_argument("--out", default=str(HERE / "batch_results.json"),
+                        help="JSON file (the .md beside it)")
+    parser.add_argument("--memory-child", type=int, metavar="RUNS", help=argparse.SUPPRESS)
+    parser.add_argument("--workers", type=int, default=2, help=argparse.SUPPRESS)
+    parser.add_argument("--work", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.memory_child:
+        print(json.dumps(memory_child(args.memory_child, args.workers, Path(args.work))))
+        return 0
+
+    from orchestrator.fmu_build import ensure_fmus
+    from orchestrator.native import library
+
+    ensure_fmus()
+    library()
+    quick = args.quick
+    machine = machine_info()
+    with tempfile.TemporaryDirectory(prefix="heli3dof-bench-batch-") as tmp:
+        work = Path(tmp)
+        runs, stop, repeats = (192, 2.0, 1) if quick else (960, 5.0, 3)
+        print(f"throughput: {runs} runs of {stop:g} s, {repeats} repetition(s)", flush=True)
+        t = throughput(runs, stop, repeats, work)
+        sizes = (500, 2000) if quick else (1000, 10000)
+        mem = {}
+        for label, n in zip(("small", "large"), sizes, strict=True):
+            print(f"memory: {n:,} runs of 0.2 s, 2 workers, fresh process", flush=True)
+            mem[label] = memory(n, 2, work)
+            print(f"  main peak {mem[label]['main_peak_mb']:.0f} MB (after imports "
+                  f"{mem[label]['main_after_imports_mb']:.0f}), workers "
+                  f"{', '.join(f'{v:.0f}' for v in mem[label]['workers_peak_mb'])} MB, "
+                  f"{mem[label]['runs_per_s']:.0f} runs/s", flush=True)
+    mem["main_growth_kb_per_run"] = ((mem["large"]["main_peak_mb"] - mem["small"]["main_peak_mb"]) * 1024.0
+                                     / (mem["large"]["runs"] - mem["small"]["runs"]))
+    results = {"mode": "quick" if quick else "full", "machine": machine, "throughput": t, "memory": mem}
+    results["targets"] = targets(t, mem["large"])
+    for x in results["targets"]:
+        print(f"{x['verdict']:>7}  {x['text']}: {x['value']:.3g} (target {x['target']})")
+    if not t["summaries_identical"]:
+        print(" FAILED  the three configurations wrote different summaries")
+    out = Path(args.out)
+    out.write_text(json.dumps(results, indent=2) + "\n")
+    out.with_suffix(".md").write_text(markdown(results))
+    print(f"results: {out}, {out.with_suffix('.md')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
