@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ._toml import tomllib
+from ._toml import read_toml
 from .errors import ConfigError
 from .paths import MODELS
 from .variables import parameter_defaults, parameter_names
@@ -94,13 +94,7 @@ def load_parameter_set(name_or_path: str | Path = "nominal",
                        overrides: Mapping[str, float] | None = None) -> ParameterSet:
     """Read a parameter set file, complete it with the FMU defaults, apply overrides."""
     path = resolve_path(name_or_path)
-    try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except FileNotFoundError:
-        raise ConfigError(path, "file", str(path), "an existing parameter set file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(path, "file", "(unparsable)", f"valid TOML ({exc})") from None
+    data = read_toml(path, "parameter set file (.toml)")
     table = data.get("parameters")
     if not isinstance(table, dict):
         raise ConfigError(path, "parameters", table, "a [parameters] table of name = value")

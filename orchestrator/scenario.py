@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from ._toml import tomllib
+from ._toml import read_toml
 from .blocks import (
     COMPENSATION_MODES,
     ENCODER_COUNTS,
@@ -273,17 +273,7 @@ class _Table:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file (see docs/scenarios.md)."""
     file = Path(path)
-    if not file.is_file():
-        raise ConfigError(file, "file", str(file), "an existing scenario file (.toml)")
-    try:
-        with open(file, "rb") as f:
-            data = tomllib.load(f)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(file, "file", "(unparsable)", f"valid TOML ({exc})") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(file, "file", "(not UTF-8)", f"a UTF-8 TOML file ({exc})") from None
-    except OSError as exc:
-        raise ConfigError(file, "file", str(file), f"a readable scenario file ({exc.strerror})") from None
+    data = read_toml(file, "scenario file (.toml)")
     return scenario_from_dict(data, file)
 
 

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from ._toml import tomllib
+from ._toml import read_toml
 from .errors import ConfigError
 from .metrics import Metrics
 from .params import available_sets
@@ -385,17 +385,7 @@ def _flatten(table: Mapping[str, Any], prefix: str = "") -> Iterator[tuple[str, 
 def load_study(path: str | Path) -> Study:
     """Read and validate a study file (see docs/batch.md)."""
     file = Path(path)
-    if not file.is_file():
-        raise ConfigError(file, "file", str(file), "an existing study file (.toml)")
-    try:
-        with open(file, "rb") as f:
-            data = tomllib.load(f)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(file, "file", "(unparsable)", f"valid TOML ({exc})") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(file, "file", "(not UTF-8)", f"a UTF-8 TOML file ({exc})") from None
-    except OSError as exc:
-        raise ConfigError(file, "file", str(file), f"a readable study file ({exc.strerror})") from None
+    data = read_toml(file, "study file (.toml)")
     return study_from_dict(data, file.resolve())
 
 
@@ -438,11 +428,7 @@ def _base(top: _Table, file: Path) -> tuple[dict[str, Any], Path]:
     path = Path(spec) if Path(spec).is_absolute() else file.parent / spec
     if not path.is_file():
         raise top.fail("base", spec, f"an existing scenario file relative to the study file (no file {path})")
-    try:
-        with open(path, "rb") as f:
-            return tomllib.load(f), path.resolve()
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(path, "file", "(unparsable)", f"valid TOML ({exc})") from None
+    return read_toml(path, "scenario file (.toml)"), path.resolve()
 
 
 def _resolve_path_value(key: str, value: Any, here: Path) -> Any:
