@@ -8,8 +8,10 @@ functions of the binary called directly (fmpy's wrappers build lists and arrays 
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import functools
+import shutil
 import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -47,8 +49,10 @@ def resolve_fmu(spec: str | Path, base: Path | None = None) -> Path:
 
 @functools.cache
 def _unzip(path: str, mtime: float) -> str:
-    """Extract an FMU once per process (again when the file changes)."""
-    return extract(path, tempfile.mkdtemp(prefix="heli3dof-fmu-"))
+    """Extract an FMU once per process (again when the file changes); removed at exit."""
+    folder = tempfile.mkdtemp(prefix="heli3dof-fmu-")
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    return extract(path, folder)
 
 
 def check_interface(md: ModelDescription, variable_map: Mapping[str, str],
