@@ -286,7 +286,7 @@ def plain_loop(fmu: FMU2Slave, m: PlainMatrices, n_steps: int, vr_in: list[int],
         v = np.clip(v_cmd, -V_MAX, V_MAX)
         u_applied = v - m.u0
         w_d = TORQUE if t >= ONSET else 0.0
-        rows.append([t, *y, *y_meas, *r, *xhat, *u, comp, *v_cmd, *v, w_d, 0.0, 0.0])
+        rows.append([t, *y, *y_meas, *r, *xhat, *u, comp, *v_cmd, *v, w_d, 0.0, 0.0, 0.0, 0.0])
         if k < n_steps:
             fmu.setReal(vr_in, [v[0], v[1], w_d, 0.0, 0.0])
             fmu.doStep(t, TS)
@@ -332,7 +332,7 @@ def plain_loop_composed(fmu: FMU2Slave, c: CompiledLoop, n_steps: int, vr_in: li
     """The same user loop with the controller as one numpy product of the composed matrix F
     (`orchestrator.compiled`), in the same arithmetic as ours: it must give our numbers."""
     L, nc = c.layout, c.layout.nc
-    xc, g, V, r = c.x0.copy(), np.zeros(2), np.full(2, c.u0), np.zeros(2)
+    xc, g, V, r, exc = c.x0.copy(), np.zeros(2), np.full(2, c.u0), np.zeros(2), np.zeros(2)
     FT = c.F.T
     rows = []
     for k in range(n_steps + 1):
@@ -340,13 +340,13 @@ def plain_loop_composed(fmu: FMU2Slave, c: CompiledLoop, n_steps: int, vr_in: li
         y = fmu.getReal(vr_out)
         counts = np.floor_divide(np.array(y[:3]) + c.q / 2.0, c.q)
         w_d = TORQUE if t >= ONSET else 0.0
-        s = np.concatenate([counts, xc, g, [1.0], V, [w_d, 0.0, 0.0], r])
+        s = np.concatenate([counts, xc, g, [1.0], V, [w_d, 0.0, 0.0], r, exc])  # no voltage excitation
         out = np.matmul(s, FT)
         xc, g, cmd = out[:nc], out[nc:nc + 2], out[nc + 2:]
         V = np.clip(cmd, -c.v_max, c.v_max)
         comp = c.compensation_gain * xc[6]
         u = cmd - c.u0 - comp
-        rows.append([t, *y, *(counts * c.q), *r, *xc, *u, comp, *cmd, *V, w_d, 0.0, 0.0])
+        rows.append([t, *y, *(counts * c.q), *r, *xc, *u, comp, *cmd, *V, w_d, 0.0, 0.0, *exc])
         if k < n_steps:
             fmu.setReal(vr_in, [V[0], V[1], w_d, 0.0, 0.0])
             fmu.doStep(t, TS)

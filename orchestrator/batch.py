@@ -211,7 +211,7 @@ def _loop_key(s: Any) -> tuple[Any, ...]:
     c, p = s.controller, s.plant.parameters
     return (tuple(sorted(c.design_parameters.values.items())), c.allow_negative_hover, c.sample_time,
             c.method, c.Q, c.R, c.derivative_time_constant, s.observer, s.compensation, s.elevation,
-            s.travel, s.disturbances, s.sensor, s.max_angle, s.max_rate, s.stop_time,
+            s.travel, s.disturbances, s.excitations, s.sensor, s.max_angle, s.max_rate, s.stop_time,
             p["V_max"], p["g"], p["L_a"])
 
 

@@ -7,10 +7,12 @@ master runs, in this order::
     y     = sensor.step(angles)                     # measured [eps, rho, lam], rad
     xhat  = observer.step(y, u_applied)             # [x, w_d] estimate; u_applied of the last sample
     u     = servo.step(reference.step(t), y, xhat)  # V, deviation from hover
-    v     = saturation.step(u0 + u + compensator.step(xhat[6]))   # motor volts (both motors)
+    v     = saturation.step(u0 + u + compensator.step(xhat[6]) + excitation)  # motor volts
+                                                    # (excitation: the scenario's added voltages)
     u_applied = v - u0                              # what the plant really gets, for the observer
 
-References, disturbances and the sensor are in `blocks_signals` (re-exported here).
+References, disturbances, voltage excitations and the sensor are in `blocks_signals` (re-exported
+here).
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ from .blocks_signals import (
     CLAY_MASS,
     CLAY_TORQUE,
     ENCODER_COUNTS,
+    PRBS,
+    Chirp,
     Constant,
     Gusts,
     PiecewiseLinear,
@@ -41,7 +45,8 @@ from .errors import DesignError
 from .linear_model import LinearModel
 
 __all__ = [
-    "CLAY_MASS", "CLAY_TORQUE", "ENCODER_COUNTS", "COMPENSATION_MODES", "Compensator", "Constant",
+    "CLAY_MASS", "CLAY_TORQUE", "ENCODER_COUNTS", "COMPENSATION_MODES", "PRBS", "Chirp", "Compensator",
+    "Constant",
     "DisturbanceObserver", "Gusts", "LQServo", "PiecewiseLinear", "RateLimited", "Reference",
     "Saturation", "Sensor", "Signal", "Steps", "clay_mass", "quantise", "ramp", "step_signal",
 ]

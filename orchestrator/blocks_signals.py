@@ -1,9 +1,10 @@
-"""Time signals (references, disturbances) and the sensor block, discrete-time.
+"""Time signals (references, disturbances, voltage excitations) and the sensor block, discrete-time.
 
 Every signal has `step(t) -> float` (value at the sample time `t`, s, called with increasing `t`),
 a vectorised `sample(t_array) -> ndarray` giving the same values for the whole run at once
 (so the master can precompute), `reset()` and `state` (an array; empty for a stateless signal).
-Values are in the unit of what they feed: rad for references, N m for disturbance torques.
+Values are in the unit of what they feed: rad for references, N m for disturbance torques, V for
+voltage excitations.
 """
 
 from __future__ import annotations
@@ -130,6 +131,71 @@ def ramp(start: float, stop: float, slope: float, initial: float = 0.0) -> Piece
     if not stop > start:
         raise DesignError(f"ramp stop must be after start, got start={start}, stop={stop}")
     return PiecewiseLinear([start, stop], [initial, initial + slope * (stop - start)])
+
+
+class Chirp(Signal):
+    """A linear-frequency sine sweep: 0 outside [start, start + duration] (s), inside it
+    `amplitude sin(2 pi (f0 tau + (f1 - f0) tau^2 / (2 duration)))`, `tau = t - start`: the
+    frequency rises (or falls) linearly from `f0` to `f1` (Hz) over `duration`."""
+
+    def __init__(self, amplitude: float, f0: float, f1: float, duration: float, start: float = 0.0) -> None:
+        self.amplitude = _finite("amplitude", amplitude)
+        self.f0 = _finite("f0", f0)
+        self.f1 = _finite("f1", f1)
+        self.duration = _finite("duration", duration)
+        self.start = _finite("start", start)
+        if not (self.f0 >= 0.0 and self.f1 > 0.0 and self.duration > 0.0):
+            raise DesignError(f"chirp needs f0 >= 0 Hz, f1 > 0 Hz and duration > 0 s, got f0={f0!r}, "
+                              f"f1={f1!r}, duration={duration!r}")
+        self.stop = self.start + self.duration
+        self._half_rate = 0.5 * (self.f1 - self.f0) / self.duration  # Hz/s, halved
+
+    def step(self, t: float) -> float:
+        if not self.start <= t <= self.stop:
+            return 0.0
+        tau = t - self.start
+        return self.amplitude * math.sin(2.0 * math.pi * tau * (self.f0 + self._half_rate * tau))
+
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        out = np.zeros(t.shape)
+        on = (t >= self.start) & (t <= self.stop)
+        tau = t[on] - self.start
+        out[on] = self.amplitude * np.sin(2.0 * math.pi * tau * (self.f0 + self._half_rate * tau))
+        return out
+
+
+class PRBS(Signal):
+    """A seeded pseudo-random binary sequence: 0 outside [start, start + duration) (s), inside it
+    `+amplitude` or `-amplitude`, a new random sign every `bit_time` s (from
+    `numpy.random.default_rng(seed)`); the sequence depends only on the seed."""
+
+    def __init__(self, amplitude: float, bit_time: float, duration: float, start: float = 0.0,
+                 seed: int | None = 0) -> None:
+        self.amplitude = _finite("amplitude", amplitude)
+        self.bit_time = _finite("bit_time", bit_time)
+        self.duration = _finite("duration", duration)
+        self.start = _finite("start", start)
+        if not (self.bit_time > 0.0 and self.duration > 0.0):
+            raise DesignError(f"prbs needs bit_time > 0 s and duration > 0 s, got bit_time={bit_time!r}, "
+                              f"duration={duration!r}")
+        self.stop = self.start + self.duration
+        n = int(math.ceil(self.duration / self.bit_time)) + 1
+        bits = np.random.default_rng(seed).integers(0, 2, n)
+        self.levels = self.amplitude * (2.0 * bits - 1.0)
+        self._levels = self.levels.tolist()
+
+    def step(self, t: float) -> float:
+        if not self.start <= t < self.stop:
+            return 0.0
+        return self._levels[int(math.floor((t - self.start) / self.bit_time))]
+
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        out = np.zeros(t.shape)
+        on = (t >= self.start) & (t < self.stop)
+        out[on] = self.levels[np.floor((t[on] - self.start) / self.bit_time).astype(int)]
+        return out
 
 
 class RateLimited(Signal):

@@ -2,13 +2,14 @@
 
 Between the sensor's quantiser and the amplifier limit, every block of the loop is linear:
 the observer, the servo with its integrators (or its derivative filter when the observer is
-off) and the compensation. `compile_loop` composes their discrete matrices into one matrix `F`
-so that a sample costs one matrix product, whatever the number of runs advanced together.
+off), the compensation and the added voltage excitation. `compile_loop` composes their discrete
+matrices into one matrix `F` so that a sample costs one matrix product, whatever the number of
+runs advanced together.
 
 Per run the master keeps a working row `w` with these columns (see `Layout`)::
 
-    y (6) | counts (3) | xc (nc) | g (2) | one | V (2) | dist (3) | r (2) | xc' (nc) | g' (2) | cmd (2)
-    \\_ plant outputs  \\_________________________ s: input of F ______________/ \\____ F s ______/
+    y(6) | counts(3) | xc(nc) | g(2) | one | V(2) | dist(3) | r(2) | exc(2) | xc'(nc) | g'(2) | cmd(2)
+    \\_ plant outputs  \\__________________ s: input of F __________________/   \\________ F s _________/
 
 - `counts`: encoder readings `floor((y + noise + q/2) / q)` (or the angles themselves without
   quantisation, `q = 1`);
@@ -16,6 +17,9 @@ Per run the master keeps a working row `w` with these columns (see `Layout`)::
   `[v, y_last]` (nc = 6) when the observer is off;
 - `g`: integrators of the tracking errors; `one`: a constant 1 (carries u0);
 - `V`: the voltages applied (after the limit); `dist`: `[w_d, w_p, w_t]`; `r`: references;
+- `exc`: the scenario's voltage excitation `[V_f, V_b]`, added to `cmd` as it is (identity
+  columns of F; nothing else reads them). `dist`, `r`, `exc` are the exogenous block, known in
+  advance and copied in with one assignment per sample;
 - `xc'`, `g'`: the next state; `cmd`: motor voltages before the limit.
 
 A sample: counts, then `[xc', g', cmd] = F s`, then `V = clip(cmd)`, then `xc, g <- xc', g'`.
@@ -68,14 +72,18 @@ class Layout:
         return self.dist + 3
 
     @property
+    def exc(self) -> int:
+        return self.r + 2
+
+    @property
     def s(self) -> slice:
-        """Input of F: counts through r."""
-        return slice(self.counts, self.r + 2)
+        """Input of F: counts through exc."""
+        return slice(self.counts, self.exc + 2)
 
     @property
     def out(self) -> int:
         """Start of F's output [xc', g', cmd]."""
-        return self.r + 2
+        return self.exc + 2
 
     @property
     def cmd(self) -> int:
@@ -121,12 +129,13 @@ def compile_loop(loop: Loop) -> CompiledLoop:
     nc = 7 if observer else 6
     L = Layout(nc)
     s0 = L.counts  # F's columns are working-row columns minus s0
-    cols = L.r + 2 - s0
+    cols = L.exc + 2 - s0
     F = np.zeros((nc + 4, cols))
     c = slice(L.counts - s0, L.counts - s0 + 3)
     xc = slice(L.xc - s0, L.xc - s0 + nc)
     g = slice(L.g - s0, L.g - s0 + 2)
     one, V, r = L.one - s0, slice(L.V - s0, L.V - s0 + 2), slice(L.r - s0, L.r - s0 + 2)
+    exc = slice(L.exc - s0, L.exc - s0 + 2)
     Dq = np.diag(q)  # measured angles = Dq @ counts
     rows_x, rows_g, rows_cmd = slice(0, nc), slice(nc, nc + 2), slice(nc + 2, nc + 4)
     if observer:
@@ -166,6 +175,7 @@ def compile_loop(loop: Loop) -> CompiledLoop:
     F[rows_cmd, :] += state_gain @ F[rows_x, :]
     F[rows_cmd, g] += Kg
     F[rows_cmd, one] += u0
+    F[rows_cmd, exc] += np.eye(2)  # + the excitation, before the limit
     return CompiledLoop(
         layout=L, F=F, q=q, quantised=quantised, v_max=float(loop.saturation.v_max), u0=u0,
         compensation_gain=gain, noise_std=np.asarray(sensor.noise_std, dtype=float), seed=sensor.seed,

@@ -8,7 +8,8 @@ At each controller sample `t_k = k Ts` (Gauss-Seidel, zero-order hold, no extrap
 4. observer: estimate of the state and of the wind torque `w_d`, from the measured angles and
    the voltage deviations applied over the last sample;
 5. servo: voltage deviations from hover; compensation: volts from the estimated torque;
-6. motor voltages `u0 + u + compensation`, clamped to the amplifier limit;
+6. motor voltages `u0 + u + compensation + excitation` (the scenario's added voltages, known in
+   advance), clamped to the amplifier limit;
 7. set the plant inputs (voltages, disturbance torques at `t_k`) and `doStep(t_k, Ts)`.
 
 A voltage computed at `t_k` acts over `[t_k, t_k+1)`, so it shows in a measured angle one sample
@@ -32,6 +33,7 @@ from .errors import Heli3DoFError
 
 PLANT_OUTPUTS = ("elevation", "pitch", "travel", "elevation_rate", "pitch_rate", "travel_rate")
 PLANT_INPUTS = ("V_f", "V_b", "w_d", "w_p", "w_t")
+EXCITATION_INPUTS = ("V_f", "V_b")  # the motors a voltage excitation can act on
 ESTIMATES = ("elevation_est", "pitch_est", "travel_est", "elevation_rate_est", "pitch_rate_est",
              "travel_rate_est", "w_d_est")
 
@@ -47,6 +49,8 @@ SIGNALS: dict[str, str] = {
     "V_f_cmd": "V", "V_b_cmd": "V",           # before the amplifier limit
     "V_f": "V", "V_b": "V",                   # after it: what the plant receives
     "w_d": "N.m", "w_p": "N.m", "w_t": "N.m",  # applied disturbance torques
+    # added last, so that the columns before keep their indices:
+    "V_f_exc": "V", "V_b_exc": "V",           # voltage excitation (part of V_f_cmd, V_b_cmd)
 }
 COLUMN = {name: i for i, name in enumerate(SIGNALS)}
 
@@ -82,6 +86,7 @@ class Loop:
     sensor: Sensor
     reference: Reference
     disturbances: dict[str, Signal] = field(default_factory=dict)  # "w_d", "w_p", "w_t"
+    excitation: dict[str, Signal] = field(default_factory=dict)    # "V_f", "V_b": V added to the command
     max_angle: float = math.pi / 2     # rad: |elevation| or |pitch| beyond it is a diverged run
     max_rate: float = 50.0             # rad/s
 
@@ -92,7 +97,8 @@ class Loop:
 
     def reset(self) -> None:
         """Every block back to its initial state (for reuse across runs)."""
-        for block in (self.servo, self.observer, self.sensor, self.reference, *self.disturbances.values()):
+        for block in (self.servo, self.observer, self.sensor, self.reference, *self.disturbances.values(),
+                      *self.excitation.values()):
             if block is not None:
                 block.reset()
 
@@ -189,19 +195,21 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
     Y3, C, XG = per_run(W[:, L.y:L.y + 3]), per_run(W[:, L.counts:L.counts + 3]), per_run(W[:, L.xc:L.g + 2])
     S, OUT = per_run(W[:, L.s]), per_run(W[:, L.out:L.width])
     XG_next, CMD = per_run(W[:, L.out:L.cmd]), per_run(W[:, L.cmd:L.cmd + 2])
-    V, EXO = per_run(W[:, L.V:L.V + 2]), per_run(W[:, L.dist:L.r + 2])
+    V, EXO = per_run(W[:, L.V:L.V + 2]), per_run(W[:, L.dist:L.exc + 2])
     W[:, L.one] = 1.0
     for i, c in enumerate(compiled):
         W[i, L.V:L.V + 2] = c.u0  # "previous" voltage: hover
         W[i, L.xc:L.xc + L.nc] = c.x0
         Y[i] = plants[i].outputs()
 
-    # signals known in advance: disturbances and references, per sample and run
-    exo = np.zeros((n, R, 5))
+    # signals known in advance, per sample and run: [w_d, w_p, w_t, r_eps, r_lam, exc_f, exc_b]
+    exo = np.zeros((n, R, 7))
     for i, loop in enumerate(loops):
         for name, signal in loop.disturbances.items():
             exo[:, i, PLANT_INPUTS.index(name) - 2] = signal.sample(times)
         exo[:, i, 3:5] = loop.reference.sample(times)
+        for name, signal in loop.excitation.items():
+            exo[:, i, 5 + EXCITATION_INPUTS.index(name)] = signal.sample(times)
 
     # One product per run, F^T as a transposed view: numpy then takes its own loop (no BLAS),
     # so a run's numbers do not depend on how many runs share the product, nor on their order.
@@ -332,7 +340,8 @@ def _signals(rows: np.ndarray, times: np.ndarray, c: CompiledLoop) -> np.ndarray
     L = c.layout
     est = list(range(L.xc, L.xc + 7)) if c.observer else [L.one] * 7
     source = ([L.one, *range(L.y, L.y + 6), *range(L.counts, L.counts + 3), L.r, L.r + 1, *est,
-               L.cmd, L.cmd + 1, L.one, L.cmd, L.cmd + 1, L.V, L.V + 1, L.dist, L.dist + 1, L.dist + 2])
+               L.cmd, L.cmd + 1, L.one, L.cmd, L.cmd + 1, L.V, L.V + 1, L.dist, L.dist + 1, L.dist + 2,
+               L.exc, L.exc + 1])
     out = rows[:, source]
     out[:, COLUMN["time"]] = times
     meas = slice(COLUMN["elevation_meas"], COLUMN["elevation_meas"] + 3)
@@ -342,7 +351,7 @@ def _signals(rows: np.ndarray, times: np.ndarray, c: CompiledLoop) -> np.ndarray
     else:
         out[:, COLUMN["elevation_est"]:COLUMN["w_d_est"] + 1] = 0.0
         comp = np.zeros(len(rows))
-    out[:, COLUMN["u_f"]] -= c.u0 + comp
-    out[:, COLUMN["u_b"]] -= c.u0 + comp
+    out[:, COLUMN["u_f"]] -= c.u0 + comp + out[:, COLUMN["V_f_exc"]]
+    out[:, COLUMN["u_b"]] -= c.u0 + comp + out[:, COLUMN["V_b_exc"]]
     out[:, COLUMN["V_comp"]] = comp
     return out

@@ -3,8 +3,8 @@
 Figures are made with matplotlib's object API (`Figure`, rendered by the Agg canvas), never
 through pyplot: no global state, no display needed, nothing to close.
 
-- `plot_run`: one run, three panels: angles with their references (rad), motor voltages and the
-  compensation voltage (V), estimated and applied wind torque w_d (N m).
+- `plot_run`: one run, three panels: angles with their references (rad), motor voltages, the
+  compensation voltage and any voltage excitation (V), estimated and applied wind torque w_d (N m).
 - `plot_estimates`, `plot_elevations`, `plot_front_voltage`: the paper-style comparisons of
   several runs on one axis: estimated disturbance (paper Fig. 3 and 5), elevation with and
   without compensation (Fig. 4 and 6), front motor voltage (Fig. 7).
@@ -64,6 +64,9 @@ def plot_run(result: Result, path: Path, title: str = "") -> Path:
         ax.plot(t, result["V_f"], color=COLOURS[0], label="front $V_f$")
         ax.plot(t, result["V_b"], color=COLOURS[1], ls="--", label="back $V_b$")
         ax.plot(t, result["V_comp"], color=COLOURS[2], lw=1, label="compensation (per motor)")
+        if result["V_f_exc"].any() or result["V_b_exc"].any():
+            ax.plot(t, result["V_f_exc"], color=COLOURS[3], lw=0.8, label="excitation, front")
+            ax.plot(t, result["V_b_exc"], color=COLOURS[5], lw=0.8, ls="--", label="excitation, back")
         _finish(ax, "voltage [V]", outside=True)
         ax = axes[2]
         ax.plot(t, result["w_d"], color="0.3", ls="--", lw=1.2, label="applied $w_d$")

@@ -26,6 +26,8 @@ from ._toml import read_toml
 from .blocks import (
     COMPENSATION_MODES,
     ENCODER_COUNTS,
+    PRBS,
+    Chirp,
     Compensator,
     Constant,
     DisturbanceObserver,
@@ -59,6 +61,8 @@ BUILTIN_FMUS = ("builtin", "builtin-fmi3")
 DISTURBANCE_INPUTS = ("w_d", "w_p", "w_t")
 DISTURBANCE_TYPES = ("step", "ramp", "gust", "clay")
 REFERENCE_TYPES = ("constant", "steps", "ramp")
+EXCITATION_INPUTS = ("both", "V_f", "V_b")
+EXCITATION_TYPES = ("step", "steps", "ramp", "chirp", "prbs")
 OUTPUT_FORMATS = ("csv", "mat", "json", "png", "svg")
 DEFAULT_FORMATS = ("csv", "mat", "json", "png")
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
@@ -102,10 +106,10 @@ class ObserverSpec:
 
 @dataclass(frozen=True)
 class SignalSpec:
-    """A reference or disturbance signal; only the fields of its `type` are meaningful."""
+    """A reference, disturbance or excitation signal; only the fields of its `type` are meaningful."""
 
-    type: str                              # constant | steps | ramp | step | gust | clay
-    value: float = 0.0                     # constant, step: the value (rad or N m)
+    type: str                              # constant | steps | ramp | step | gust | clay | chirp | prbs
+    value: float = 0.0                     # constant, step: the value (rad, N m or V)
     time: float = 0.0                      # step, clay: when, s
     times: tuple[float, ...] = ()          # steps: s
     values: tuple[float, ...] = ()         # steps
@@ -114,10 +118,13 @@ class SignalSpec:
     stop: float = math.inf                 # ramp: s
     slope: float = 0.0                     # ramp: unit/s
     mass: float = 0.1                      # clay: kg
-    amplitude: float = 0.0                 # gust: N m
-    duration: float = 1.0                  # gust: s
+    amplitude: float = 0.0                 # gust: N m; chirp, prbs: V
+    duration: float = 1.0                  # gust, chirp, prbs: s
     rate: float = 1.0                      # gust: gusts/s
-    seed: int = 0                          # gust
+    seed: int = 0                          # gust, prbs
+    f0: float = 0.0                        # chirp: start frequency, Hz
+    f1: float = 1.0                        # chirp: end frequency, Hz
+    bit_time: float = 0.1                  # prbs: s per bit
     mean: float = 0.0                      # gust: N m
     rate_limit: float | None = None        # reference: rad/s
 
@@ -128,6 +135,14 @@ class DisturbanceSpec:
 
     input: str                             # w_d | w_p | w_t
     signal: SignalSpec
+
+
+@dataclass(frozen=True)
+class ExcitationSpec:
+    """One [[excitation]] entry: a voltage signal added to one motor's command, or to both."""
+
+    input: str                             # both | V_f | V_b
+    signal: SignalSpec                     # V
 
 
 @dataclass(frozen=True)
@@ -167,6 +182,7 @@ class Scenario:
     max_angle: float                       # rad
     max_rate: float                        # rad/s
     output: OutputSpec
+    excitations: tuple[ExcitationSpec, ...] = ()
     file: Path | None = field(default=None, compare=False)
 
 
@@ -305,6 +321,7 @@ def scenario_from_dict(data: dict[str, Any], file: Path | None = None) -> Scenar
     travel = _reference(ref, "travel")
     ref.done()
     disturbances = _disturbances(top)
+    excitations = _excitations(top)
     sensor = _sensor(top.table("sensor"))
     sim = top.table("simulation")
     max_angle = sim.number("max_angle", math.pi / 2, gt=0.0, unit="rad")
@@ -313,7 +330,7 @@ def scenario_from_dict(data: dict[str, Any], file: Path | None = None) -> Scenar
     output = _output(top.table("output"), controller.sample_time)
     top.done()
     return Scenario(name, description, stop_time, plant, controller, observer, compensation, elevation,
-                    travel, disturbances, sensor, max_angle, max_rate, output, file)
+                    travel, disturbances, sensor, max_angle, max_rate, output, excitations, file)
 
 
 def _parameter_set(t: _Table, name: str, base: Path, default: Any) -> tuple[ParameterSet, str]:
@@ -539,6 +556,40 @@ def _disturbances(top: _Table) -> tuple[DisturbanceSpec, ...]:
     return tuple(out)
 
 
+def _excitations(top: _Table) -> tuple[ExcitationSpec, ...]:
+    entries = top.raw("excitation", [], "an array of tables [[excitation]]")
+    if not isinstance(entries, list):
+        raise top.fail("excitation", entries, "an array of tables [[excitation]] (double brackets)")
+    out = []
+    for i, entry in enumerate(entries):
+        t = _Table(top.file, f"excitation[{i}].", entry, "a table of key = value ([[excitation]])")
+        kind = t.string("type", choices=EXCITATION_TYPES)
+        channel = t.string("input", "both", choices=EXCITATION_INPUTS)
+        if kind == "step":
+            spec = SignalSpec("step", time=t.number("time", ge=0.0, unit="s"),
+                              value=t.number("value", unit="V"))
+        elif kind == "steps":
+            times = _times(t, "times")
+            values = t.numbers("values", length=len(times), unit="V (one per time)")
+            spec = SignalSpec("steps", times=times, values=values, initial=t.number("initial", 0.0, unit="V"))
+        elif kind == "ramp":
+            spec = _ramp(t)
+        elif kind == "chirp":
+            spec = SignalSpec("chirp", amplitude=t.number("amplitude", ge=0.0, unit="V"),
+                              f0=t.number("f0", ge=0.0, unit="Hz"), f1=t.number("f1", gt=0.0, unit="Hz"),
+                              start=t.number("start", 0.0, ge=0.0, unit="s"),
+                              duration=t.number("duration", gt=0.0, unit="s"))
+        else:
+            spec = SignalSpec("prbs", amplitude=t.number("amplitude", ge=0.0, unit="V"),
+                              bit_time=t.number("bit_time", gt=0.0, unit="s"),
+                              start=t.number("start", 0.0, ge=0.0, unit="s"),
+                              duration=t.number("duration", gt=0.0, unit="s"),
+                              seed=t.integer("seed", 0, ge=0))
+        t.done()
+        out.append(ExcitationSpec(channel, spec))
+    return tuple(out)
+
+
 def _sensor(t: _Table) -> SensorSpec:
     quantise = t.boolean("quantise", True)
     allowed = "3 positive integers (counts per revolution: elevation, pitch, travel)"
@@ -584,7 +635,7 @@ def _output(t: _Table, sample_time: float) -> OutputSpec:
 # --- building and running -------------------------------------------------------------------
 
 class Sum(Signal):
-    """The sum of several signals (several disturbances on one input)."""
+    """The sum of several signals (several disturbances or excitations on one input)."""
 
     def __init__(self, parts: Sequence[Signal]) -> None:
         self.parts = list(parts)
@@ -620,6 +671,10 @@ def signal(spec: SignalSpec, stop_time: float, plant: ParameterSet | None = None
         stop = spec.stop if math.isfinite(spec.stop) else max(stop_time, spec.start + 1.0)
         end = spec.initial + spec.slope * (stop - spec.start)
         s = PiecewiseLinear([spec.start, stop], [spec.initial, end])
+    elif spec.type == "chirp":
+        s = Chirp(spec.amplitude, spec.f0, spec.f1, spec.duration, spec.start)
+    elif spec.type == "prbs":
+        s = PRBS(spec.amplitude, spec.bit_time, spec.duration, spec.start, seed=spec.seed)
     elif spec.type == "gust":
         s = Gusts(spec.amplitude, spec.duration, spec.rate, stop_time, seed=spec.seed, mean=spec.mean)
     elif spec.type == "clay":
@@ -655,6 +710,12 @@ def build_loop(scenario: Scenario) -> Loop:
                  for d in scenario.disturbances if d.input == channel]
         if parts:
             disturbances[channel] = parts[0] if len(parts) == 1 else Sum(parts)
+    excitation: dict[str, Signal] = {}
+    for motor in ("V_f", "V_b"):  # a "both" entry gives each motor a block of its own
+        parts = [signal(e.signal, scenario.stop_time)
+                 for e in scenario.excitations if e.input in (motor, "both")]
+        if parts:
+            excitation[motor] = parts[0] if len(parts) == 1 else Sum(parts)
     return Loop(
         sample_time=c.sample_time, stop_time=scenario.stop_time, u0=model.u0,
         servo=LQServo(servo, derivative_time_constant=c.derivative_time_constant),
@@ -663,7 +724,8 @@ def build_loop(scenario: Scenario) -> Loop:
         sensor=Sensor(s.counts if s.quantise else None, noise_std=s.noise_std, seed=s.seed),
         reference=Reference(signal(scenario.elevation, scenario.stop_time),
                             signal(scenario.travel, scenario.stop_time)),
-        disturbances=disturbances, max_angle=scenario.max_angle, max_rate=scenario.max_rate)
+        disturbances=disturbances, excitation=excitation, max_angle=scenario.max_angle,
+        max_rate=scenario.max_rate)
 
 
 def run_scenario(scenario: Scenario) -> Result:

@@ -124,6 +124,40 @@ def test_gusts_are_seeded_bounded_and_sample_equals_step():
         assert g.step(t0 + d / 2) == pytest.approx(0.1 + a)
 
 
+def test_chirp_is_a_linear_frequency_sweep_zero_outside_its_interval():
+    c = blocks.Chirp(amplitude=0.5, f0=0.2, f1=3.0, duration=10.0, start=1.0)
+    t = np.arange(12001) * TS
+    v = c.sample(t)
+    np.testing.assert_allclose([c.step(x) for x in t[::13]], v[::13], rtol=0, atol=1e-15)
+    assert (v[t < 1.0] == 0.0).all() and (v[t > 11.0] == 0.0).all()
+    assert np.abs(v).max() == pytest.approx(0.5, abs=1e-4)
+    # instantaneous frequency f0 + (f1 - f0) tau / duration: zero crossings at phase k pi
+    tau = 4.0
+    phase = 2 * math.pi * (0.2 * tau + 0.5 * 2.8 / 10.0 * tau**2)
+    assert c.step(1.0 + tau) == pytest.approx(0.5 * math.sin(phase), abs=1e-15)
+    on = (t >= 1.0) & (t <= 11.0)
+    crossings = np.count_nonzero(np.diff(np.sign(v[on])) != 0)
+    assert abs(crossings - 2 * (0.2 + 3.0) / 2 * 10.0) <= 2  # 2 x the mean frequency x duration
+    down = blocks.Chirp(1.0, 3.0, 0.5, 2.0)  # a falling sweep is allowed
+    assert down.step(0.0) == 0.0 and down.step(2.5) == 0.0
+    for bad in ({"f1": 0.0}, {"f0": -1.0}, {"duration": -1.0}, {"amplitude": math.nan}):
+        with pytest.raises(DesignError):
+            blocks.Chirp(**{"amplitude": 1.0, "f0": 0.1, "f1": 1.0, "duration": 1.0, **bad})
+
+
+def test_prbs_is_seeded_binary_and_sample_equals_step():
+    p = blocks.PRBS(amplitude=0.2, bit_time=0.05, duration=3.0, start=0.5, seed=4)
+    t = np.arange(4001) * TS
+    v = p.sample(t)
+    np.testing.assert_array_equal([p.step(x) for x in t], v)
+    assert (v[t < 0.5] == 0.0).all() and (v[t >= 3.5] == 0.0).all()
+    assert set(np.unique(v[(t >= 0.5) & (t < 3.5)]).tolist()) == {-0.2, 0.2}
+    np.testing.assert_array_equal(blocks.PRBS(0.2, 0.05, 3.0, 0.5, seed=4).sample(t), v)
+    assert not np.array_equal(blocks.PRBS(0.2, 0.05, 3.0, 0.5, seed=5).sample(t), v)
+    with pytest.raises(DesignError):
+        blocks.PRBS(0.2, 0.0, 1.0)
+
+
 # --- compensator and saturation -------------------------------------------------------------
 
 def test_compensator_volts_in_each_mode(model):

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from orchestrator.blocks import (
+    Chirp,
     Compensator,
     Constant,
     DisturbanceObserver,
@@ -25,21 +26,26 @@ from orchestrator.design import design
 from orchestrator.master import COLUMN, SIGNALS, Loop, run_loop, run_loops
 from orchestrator.params import load_parameter_set
 from orchestrator.plant import FMUPlant, resolve_fmu
+from orchestrator.scenario import Sum, build_loop, scenario_from_dict
 
 P = load_parameter_set("nominal")
 HOVER = [P.u0, P.u0, 0.0, 0.0, 0.0]
 
 
 def make_loop(observer: bool = True, noise: bool = False, mode: str = "exact", stop_time: float = 3.0,
-              params: str = "nominal", torque: float = 0.647) -> Loop:
+              params: str = "nominal", torque: float = 0.647, excitation: bool = False) -> Loop:
     d = design(params, sample_time=1e-3)
+    # a chirp on both motors (one block each) and a step on the front one, V
+    volts = ({"V_f": Sum([Chirp(0.5, 0.2, 3.0, 2.0, start=0.3), step_signal(1.7, 0.2)]),
+              "V_b": Chirp(0.5, 0.2, 3.0, 2.0, start=0.3)} if excitation else {})
     return Loop(
         sample_time=1e-3, stop_time=stop_time, u0=d.model.u0, servo=LQServo(d.servo, 0.02),
         observer=DisturbanceObserver(d.observer) if observer else None,
         compensator=Compensator(d.model, mode), saturation=Saturation(6.0),
         sensor=Sensor((4096, 4096, 8192), noise_std=(2e-3, 2e-3, 1e-3) if noise else None, seed=7),
         reference=Reference(RateLimited(step_signal(0.5, 0.1), 0.2), Constant(0.05)),
-        disturbances={"w_d": step_signal(1.0, torque), "w_t": Gusts(0.02, 0.2, 2.0, stop_time, seed=3)})
+        disturbances={"w_d": step_signal(1.0, torque), "w_t": Gusts(0.02, 0.2, 2.0, stop_time, seed=3)},
+        excitation=volts)
 
 
 def block_loop(plant: FMUPlant, loop: Loop) -> np.ndarray:
@@ -54,6 +60,7 @@ def block_loop(plant: FMUPlant, loop: Loop) -> np.ndarray:
         r = loop.reference.step(t).copy()
         w = np.array([loop.disturbances[k_].step(t) if k_ in loop.disturbances else 0.0
                       for k_ in ("w_d", "w_p", "w_t")])
+        exc = np.array([loop.excitation[m].step(t) if m in loop.excitation else 0.0 for m in ("V_f", "V_b")])
         if loop.observer is not None:
             x_hat = loop.observer.step(y_meas, u_applied).copy()
             u = loop.servo.step(r, y_meas, x_hat).copy()
@@ -62,7 +69,7 @@ def block_loop(plant: FMUPlant, loop: Loop) -> np.ndarray:
         else:
             u = loop.servo.step(r, y_meas).copy()
             comp = 0.0
-        v_cmd = loop.u0 + u + comp
+        v_cmd = loop.u0 + u + comp + exc
         v = loop.saturation.step(v_cmd).copy()
         u_applied = v - loop.u0
         row = out[k]
@@ -75,6 +82,7 @@ def block_loop(plant: FMUPlant, loop: Loop) -> np.ndarray:
         row[COLUMN["V_f_cmd"]:COLUMN["V_f_cmd"] + 2] = v_cmd
         row[COLUMN["V_f"]:COLUMN["V_f"] + 2] = v
         row[COLUMN["w_d"]:COLUMN["w_d"] + 3] = w
+        row[COLUMN["V_f_exc"]:COLUMN["V_f_exc"] + 2] = exc
         if k < n - 1:
             plant.step(t, Ts, np.r_[v, w])
     return out
@@ -85,14 +93,64 @@ def fmu(params: dict[str, float] | None = None, name: str = "plant") -> FMUPlant
                     instance_name=name)
 
 
-@pytest.mark.parametrize("observer,noise", [(True, False), (False, False), (True, True)],
-                         ids=["observer", "derivative-filter", "observer-noise"])
-def test_compiled_loop_equals_the_blocks(observer: bool, noise: bool) -> None:
-    compiled = run_loop(fmu(), make_loop(observer, noise)).data
-    blocks = block_loop(fmu(), make_loop(observer, noise))
+@pytest.mark.parametrize("observer,noise,excitation",
+                         [(True, False, False), (False, False, False), (True, True, False),
+                          (True, False, True), (False, False, True)],
+                         ids=["observer", "derivative-filter", "observer-noise", "observer-excitation",
+                              "derivative-filter-excitation"])
+def test_compiled_loop_equals_the_blocks(observer: bool, noise: bool, excitation: bool) -> None:
+    compiled = run_loop(fmu(), make_loop(observer, noise, excitation=excitation)).data
+    blocks = block_loop(fmu(), make_loop(observer, noise, excitation=excitation))
     assert compiled.shape == blocks.shape
     assert np.abs(compiled - blocks).max() < 1e-11
     assert np.abs(compiled[:, COLUMN["elevation"]]).max() > 1e-3  # the loop did something
+    exc = compiled[:, COLUMN["V_f_exc"]:COLUMN["V_b_exc"] + 1]
+    assert (np.abs(exc).max() > 0.4) == excitation
+
+
+EXCITED = {
+    "name": "excited",
+    "stop_time": 3.0,
+    "controller": {"Q": [200, 20, 200, 1, 20, 0, 0, 2]},
+    "excitation": [
+        {"type": "chirp", "amplitude": 0.5, "f0": 0.2, "f1": 3.0, "start": 0.2, "duration": 2.0},
+        {"input": "V_f", "type": "step", "time": 1.5, "value": 0.3},
+        {"input": "V_b", "type": "ramp", "start": 2.0, "stop": 2.5, "slope": -0.2},
+    ],
+}
+
+
+def test_scenario_excitation_adds_to_the_command_before_the_limit() -> None:
+    """A scenario's excitation: the "both" chirp on each motor, the single-motor entries on theirs;
+    V_cmd = u0 + u + compensation + excitation, and V_f_cmd - V_b_cmd holds exactly the
+    difference of the single-motor entries beyond the servo's own difference."""
+    s = scenario_from_dict(EXCITED)
+    assert [e.input for e in s.excitations] == ["both", "V_f", "V_b"]
+    loop = build_loop(s)
+    assert set(loop.excitation) == {"V_f", "V_b"}
+    r = run_loop(fmu(name="excited"), loop)
+    assert r.status == "ok"
+    t = r["time"]
+    chirp = Chirp(0.5, 0.2, 3.0, 2.0, start=0.2).sample(t)
+    np.testing.assert_allclose(r["V_f_exc"], chirp + 0.3 * (t >= 1.5), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(r["V_b_exc"], chirp - 0.2 * np.clip(t - 2.0, 0.0, 0.5), rtol=0, atol=1e-14)
+    for m, u in (("V_f", "u_f"), ("V_b", "u_b")):
+        np.testing.assert_allclose(r[f"{m}_cmd"], loop.u0 + r[u] + r["V_comp"] + r[f"{m}_exc"], atol=1e-12)
+    free = (r["V_f"] == r["V_f_cmd"]) & (r["V_b"] == r["V_b_cmd"])  # no saturation acts
+    assert free.all()
+    differential = r["V_f_exc"] - r["V_b_exc"]
+    np.testing.assert_allclose((r["V_f_cmd"] - r["V_b_cmd"]) - (r["u_f"] - r["u_b"]), differential,
+                               rtol=0, atol=1e-12)
+    # causality: the step shows in the command at its own sample, exactly, before the plant answers
+    plain = run_loop(fmu(name="plain"), build_loop(scenario_from_dict(
+        {**EXCITED, "excitation": EXCITED["excitation"][:1]})))
+    k = int(np.argmax(t >= 1.5))
+    assert np.array_equal(plain.data[:k], r.data[:k])  # the same run until the step
+    step = np.zeros(k + 1)
+    step[k] = 0.3
+    np.testing.assert_allclose(r["V_f_cmd"][:k + 1], plain["V_f_cmd"][:k + 1] + step, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r["V_b_cmd"][:k + 1], plain["V_b_cmd"][:k + 1], rtol=0, atol=1e-12)
+    assert np.abs(r["pitch"] - plain["pitch"]).max() > 1e-3  # the differential part moved the pitch
 
 
 def test_lockstep_equals_separate_runs() -> None:

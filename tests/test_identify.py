@@ -311,3 +311,16 @@ def test_bad_options_are_clear():
 def test_scales_are_positive():
     scales = group_scales(groups_of(NOMINAL.values))
     assert all(v > 0 and math.isfinite(v) for v in scales.values())
+
+
+def test_shipped_chirp_scenario_identifies_the_nominal_groups(tmp_path: Path) -> None:
+    """The voltage-chirp excitation alone, default windows: the groups within 0.5 %, and each
+    95 % interval covers the truth."""
+    log = make_log(SCENARIOS / "identify-chirp.toml", tmp_path / "chirp.csv")
+    ident = identify([log], prior="nominal")
+    truth = groups_of(load_parameter_set("nominal").values)
+    for g in ("thrust_e", "gravity_e", "thrust_p"):
+        assert ident.fit.groups[g] == pytest.approx(truth[g], rel=5e-3), g
+    for g in ident.fit.free:
+        lo, hi = ident.fit.ci95[g]
+        assert lo <= truth[g] <= hi, g

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.blocks import Gusts, RateLimited, Steps
+from orchestrator.blocks import PRBS, Chirp, Gusts, RateLimited, Steps
 from orchestrator.errors import ConfigError
 from orchestrator.paths import ROOT, SCENARIOS
 from orchestrator.scenario import Sum, build_loop, load_scenario
@@ -78,6 +78,16 @@ def test_docs_example_loads(tmp_path: Path):
     assert isinstance(build_loop(s).disturbances["w_d"], Sum)
 
 
+def test_docs_excitation_example_loads(tmp_path: Path):
+    text = (ROOT / "docs" / "scenarios.md").read_text()
+    match = re.search(r"## `\[\[excitation\]\]`.*?```toml\n(.*?)```", text, re.S)
+    assert match, "docs/scenarios.md lost its excitation example"
+    s = load_scenario(write(tmp_path, "stop_time = 25\n" + match.group(1)))
+    assert [e.input for e in s.excitations] == ["both", "V_f", "V_b"]
+    loop = build_loop(s)
+    assert loop.excitation["V_b"].step(22.0) == 0.2 and loop.excitation["V_f"].step(22.0) == 0.0
+
+
 def test_clay_uses_the_plants_g_and_arm_and_design_may_differ(tmp_path: Path):
     s = load_scenario(write(tmp_path, """
 stop_time = 3
@@ -103,6 +113,52 @@ seed = 3
     assert isinstance(clay, Steps) and clay.step(1.0) == pytest.approx(0.2 * 9.81 * 0.7)
     assert isinstance(loop.disturbances["w_t"], Gusts)
     assert loop.compensator.gain == pytest.approx(1.0 / (2 * 0.1188 * 0.66))  # the design's arm
+
+
+def test_excitations_load_and_build_one_block_per_motor(tmp_path: Path):
+    s = load_scenario(write(tmp_path, """
+stop_time = 5
+[[excitation]]
+type = "chirp"
+amplitude = 0.5
+f0 = 0.2
+f1 = 3
+duration = 2
+[[excitation]]
+input = "V_f"
+type = "steps"
+times = [1, 2]
+values = [0.1, -0.1]
+[[excitation]]
+input = "V_b"
+type = "prbs"
+amplitude = 0.2
+bit_time = 0.05
+start = 3
+duration = 1
+seed = 2
+[[excitation]]
+input = "V_b"
+type = "ramp"
+start = 4
+slope = 0.1
+"""))
+    assert [(e.input, e.signal.type) for e in s.excitations] == [
+        ("both", "chirp"), ("V_f", "steps"), ("V_b", "prbs"), ("V_b", "ramp")]
+    chirp = s.excitations[0].signal
+    assert (chirp.amplitude, chirp.f0, chirp.f1, chirp.start, chirp.duration) == (0.5, 0.2, 3.0, 0.0, 2.0)
+    loop = build_loop(s)
+    f, b = loop.excitation["V_f"], loop.excitation["V_b"]
+    assert isinstance(f, Sum) and isinstance(f.parts[0], Chirp) and isinstance(b, Sum)
+    assert isinstance(b.parts[1], PRBS) and f.parts[0] is not b.parts[0]  # a block per motor
+    t = np.arange(5001) * 1e-3
+    c = Chirp(0.5, 0.2, 3.0, 2.0).sample(t)
+    steps = np.where(t >= 2, -0.1, np.where(t >= 1, 0.1, 0.0))
+    np.testing.assert_allclose(f.sample(t), c + steps, atol=1e-15)
+    np.testing.assert_allclose(b.sample(t) - c, PRBS(0.2, 0.05, 1.0, 3.0, seed=2).sample(t)
+                               + 0.1 * np.clip(t - 4.0, 0.0, None), atol=1e-14)
+    assert load_scenario(write(tmp_path, "stop_time = 1\n")).excitations == ()
+    assert build_loop(load_scenario(write(tmp_path, "stop_time = 1\n"))).excitation == {}
 
 
 def test_matched_design_inherits_plant_overrides(tmp_path: Path):
@@ -165,6 +221,10 @@ def test_unparsable_file(tmp_path: Path):
      "disturbance[0].mass", 2),
     ("stop_time = 1\n[plant.overrides]\nKt = 0.1\n", "plant.overrides.Kt", 0.1),
     ("stop_time = 1\n[plant.variables]\nfront = 'V1'\n", "plant.variables.front", "V1"),
+    ("stop_time = 1\n[[excitation]]\ntype = 'chirp'\namplitude = 1\nf0 = 0.1\nf1 = 1\nduration = 1\n"
+     "frequency = 2\n", "excitation[0].frequency", 2),
+    ("stop_time = 1\n[[excitation]]\ntype = 'step'\ntime = 1\nvalue = 1\n[[excitation]]\ntype = 'step'\n"
+     "time = 1\nvalue = 1\nslope = 2\n", "excitation[1].slope", 2),
     ("stop_time = 1\n[observer]\nmethod = 'kalman'\npoles = [-1]\n", "observer.poles", [-1]),
 ])
 def test_unknown_keys_are_refused(tmp_path: Path, text: str, key: str, value: object):
@@ -185,6 +245,9 @@ def test_unknown_keys_are_refused(tmp_path: Path, text: str, key: str, value: ob
     ("stop_time = 1\n[plant.overrides]\nK_t = 'a'\n", "plant.overrides.K_t"),
     ("stop_time = 1\n[reference]\nelevation = 'up'\n", "reference.elevation"),
     ("stop_time = 1\n[disturbance]\ntype = 'step'\n", "disturbance"),
+    ("stop_time = 1\n[excitation]\ntype = 'step'\n", "excitation"),
+    ("stop_time = 1\n[[excitation]]\ntype = 'chirp'\namplitude = '1 V'\nf0 = 0.1\nf1 = 1\nduration = 1\n",
+     "excitation[0].amplitude"),
     ("stop_time = 1\n[output]\nformats = 'csv'\n", "output.formats"),
     ("stop_time = 1\n[plant.variables]\nV_f = 3\n", "plant.variables.V_f"),
 ])
@@ -222,6 +285,23 @@ def test_wrong_types_are_refused(tmp_path: Path, text: str, key: str):
      "'w_d'"),
     ("stop_time = 1\n[[disturbance]]\ntype = 'gust'\namplitude = 1\nduration = 0\nrate = 1\n",
      "disturbance[0].duration", "> 0"),
+    ("stop_time = 1\n[[excitation]]\ninput = 'V_x'\ntype = 'step'\ntime = 1\nvalue = 1\n",
+     "excitation[0].input", "'both', 'V_f', 'V_b'"),
+    ("stop_time = 1\n[[excitation]]\ninput = 'w_d'\ntype = 'step'\ntime = 1\nvalue = 1\n",
+     "excitation[0].input", "'V_f'"),
+    ("stop_time = 1\n[[excitation]]\ntype = 'gust'\n", "excitation[0].type", "'chirp'"),
+    ("stop_time = 1\n[[excitation]]\ntype = 'chirp'\namplitude = 1\nf0 = 0.1\nf1 = 0\nduration = 1\n",
+     "excitation[0].f1", "> 0"),
+    ("stop_time = 1\n[[excitation]]\ntype = 'chirp'\namplitude = 1\nf0 = 0.1\nf1 = -2\nduration = 1\n",
+     "excitation[0].f1", "> 0 Hz"),
+    ("stop_time = 1\n[[excitation]]\ntype = 'chirp'\namplitude = 1\nf0 = 0.1\nf1 = 1\nduration = -1\n",
+     "excitation[0].duration", "> 0"),
+    ("stop_time = 1\n[[excitation]]\ntype = 'chirp'\namplitude = 1\nf1 = 1\nduration = 1\n",
+     "excitation[0].f0", "required"),
+    ("stop_time = 1\n[[excitation]]\ntype = 'prbs'\namplitude = 1\nbit_time = 0.1\nduration = 0\n",
+     "excitation[0].duration", "> 0"),
+    ("stop_time = 1\n[[excitation]]\ntype = 'steps'\ntimes = [1, 2]\nvalues = [1]\n",
+     "excitation[0].values", "2 finite"),
     ("stop_time = 1\n[sensor]\nnoise_std = -0.1\n", "sensor.noise_std", ">= 0"),
     ("stop_time = 1\n[simulation]\nmax_rate = 0\n", "simulation.max_rate", "> 0"),
     ("stop_time = 1\n[output]\nformats = ['pdf']\n", "output.formats", "'svg'"),
