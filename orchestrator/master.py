@@ -224,7 +224,7 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
     offset = np.repeat((q / 2.0)[None], 4096, axis=0)  # (block, R, 3): half a count (+ noise)
     rngs = [np.random.default_rng(c.seed) for c in compiled]
     if not compiled[0].observer:  # derivative filter starts at rest on the first measurement
-        meas0 = q * np.floor(Y[:, :3] / q + 0.5) if quantised else Y[:, :3].copy()
+        meas0 = q * np.floor((Y[:, :3] + q / 2.0) / q) if quantised else Y[:, :3].copy()  # as per sample
         W[:, L.xc + 3:L.xc + 6] = meas0
 
     kept = np.unique(np.r_[np.arange(0, n, record_every), n - 1])
