@@ -527,13 +527,18 @@ def _reference(parent: _Table, name: str) -> SignalSpec:
     return replace(spec, rate_limit=rate_limit)
 
 
-def _disturbances(top: _Table) -> tuple[DisturbanceSpec, ...]:
-    entries = top.raw("disturbance", [], "an array of tables [[disturbance]]")
+def _entries(top: _Table, name: str) -> list[_Table]:
+    """The tables of an array of tables `[[name]]`, each reading its keys as `name[i].key`."""
+    entries = top.raw(name, [], f"an array of tables [[{name}]]")
     if not isinstance(entries, list):
-        raise top.fail("disturbance", entries, "an array of tables [[disturbance]] (double brackets)")
+        raise top.fail(name, entries, f"an array of tables [[{name}]] (double brackets)")
+    return [_Table(top.file, f"{name}[{i}].", entry, f"a table of key = value ([[{name}]])")
+            for i, entry in enumerate(entries)]
+
+
+def _disturbances(top: _Table) -> tuple[DisturbanceSpec, ...]:
     out = []
-    for i, entry in enumerate(entries):
-        t = _Table(top.file, f"disturbance[{i}].", entry, "a table of key = value ([[disturbance]])")
+    for t in _entries(top, "disturbance"):
         kind = t.string("type", choices=DISTURBANCE_TYPES)
         channel = t.string("input", "w_d", choices=DISTURBANCE_INPUTS)
         if kind == "step":
@@ -557,12 +562,8 @@ def _disturbances(top: _Table) -> tuple[DisturbanceSpec, ...]:
 
 
 def _excitations(top: _Table) -> tuple[ExcitationSpec, ...]:
-    entries = top.raw("excitation", [], "an array of tables [[excitation]]")
-    if not isinstance(entries, list):
-        raise top.fail("excitation", entries, "an array of tables [[excitation]] (double brackets)")
     out = []
-    for i, entry in enumerate(entries):
-        t = _Table(top.file, f"excitation[{i}].", entry, "a table of key = value ([[excitation]])")
+    for t in _entries(top, "excitation"):
         kind = t.string("type", choices=EXCITATION_TYPES)
         channel = t.string("input", "both", choices=EXCITATION_INPUTS)
         if kind == "step":
