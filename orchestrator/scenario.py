@@ -218,6 +218,16 @@ class _Table:
     def has(self, name: str) -> bool:
         return name in self.data
 
+    def tables(self, name: str, allowed: str = "") -> list[_Table]:
+        """The tables of an array of tables `[[name]]` (optional), each reading its keys as
+        `name[i].key` under this table's prefix."""
+        full = self.key(name)
+        entries = self.raw(name, [], allowed or f"an array of tables [[{full}]]")
+        if not isinstance(entries, list):
+            raise self.fail(name, entries, f"an array of tables [[{full}]] (double brackets)")
+        return [_Table(self.file, f"{full}[{i}].", entry, f"a table of key = value ([[{full}]])")
+                for i, entry in enumerate(entries)]
+
     def raw(self, name: str, default: Any, allowed: str) -> Any:
         self.read.append(name)
         if name in self.data:
@@ -527,18 +537,9 @@ def _reference(parent: _Table, name: str) -> SignalSpec:
     return replace(spec, rate_limit=rate_limit)
 
 
-def _entries(top: _Table, name: str) -> list[_Table]:
-    """The tables of an array of tables `[[name]]`, each reading its keys as `name[i].key`."""
-    entries = top.raw(name, [], f"an array of tables [[{name}]]")
-    if not isinstance(entries, list):
-        raise top.fail(name, entries, f"an array of tables [[{name}]] (double brackets)")
-    return [_Table(top.file, f"{name}[{i}].", entry, f"a table of key = value ([[{name}]])")
-            for i, entry in enumerate(entries)]
-
-
 def _disturbances(top: _Table) -> tuple[DisturbanceSpec, ...]:
     out = []
-    for t in _entries(top, "disturbance"):
+    for t in top.tables("disturbance"):
         kind = t.string("type", choices=DISTURBANCE_TYPES)
         channel = t.string("input", "w_d", choices=DISTURBANCE_INPUTS)
         if kind == "step":
@@ -563,7 +564,7 @@ def _disturbances(top: _Table) -> tuple[DisturbanceSpec, ...]:
 
 def _excitations(top: _Table) -> tuple[ExcitationSpec, ...]:
     out = []
-    for t in _entries(top, "excitation"):
+    for t in top.tables("excitation"):
         kind = t.string("type", choices=EXCITATION_TYPES)
         channel = t.string("input", "both", choices=EXCITATION_INPUTS)
         if kind == "step":

@@ -484,14 +484,11 @@ def _matrix(top: _Table, here: Path, file: Path) -> list[Axis]:
 
 
 def _cases(top: _Table, here: Path, file: Path) -> list[Axis]:
-    entries = top.raw("case", [], "an array of tables [[case]] with a name and a `set` table")
-    if not isinstance(entries, list):
-        raise top.fail("case", entries, "an array of tables [[case]] (double brackets)")
+    entries = top.tables("case", "an array of tables [[case]] with a name and a `set` table")
     if not entries:
         return []
     names, changes = [], []
-    for i, entry in enumerate(entries):
-        t = _Table(file, f"case[{i}].", entry, "a table of key = value ([[case]])")
+    for i, t in enumerate(entries):
         name = t.string("name", allowed="a name of letters, digits, '.', '_', '-'")
         if not NAME_PATTERN.match(name) or name in names:
             raise t.fail("name", name, "a unique name of letters, digits, '.', '_', '-'")
@@ -512,26 +509,28 @@ def _distribution(t: _Table) -> tuple[str, float, float]:
     return kind, low, t.number("high", ge=low)
 
 
+def _key_list(t: _Table, name: str, allowed: str) -> list[str]:
+    """An optional list of dotted scenario keys, each checked to parse."""
+    keys = t.raw(name, [], allowed)
+    if not isinstance(keys, list) or not all(isinstance(k, str) for k in keys):
+        raise t.fail(name, keys, allowed)
+    for key in keys:
+        try:
+            parse_key(key)
+        except ValueError as exc:
+            raise t.fail(name, keys, f"a list of dotted scenario keys ({exc})") from None
+    return keys
+
+
 def _monte_carlo(t: _Table, axes: Sequence[Axis]) -> MonteCarlo:
     runs = t.integer("runs", ge=1)
     seed = t.integer("seed", 0, ge=0)
     design = t.string("design", "nominal", choices=DESIGN_MODES)
-    reseed_raw = t.raw("reseed", [], "a list of dotted integer scenario keys (e.g. 'sensor.seed')")
-    if not isinstance(reseed_raw, list) or not all(isinstance(k, str) for k in reseed_raw):
-        raise t.fail("reseed", reseed_raw, "a list of dotted integer scenario keys (e.g. 'sensor.seed')")
-    for key in reseed_raw:
-        try:
-            parse_key(key)
-        except ValueError as exc:
-            raise t.fail("reseed", reseed_raw, f"a list of dotted scenario keys ({exc})") from None
-    entries = t.raw("draw", [], "an array of tables [[monte_carlo.draw]]")
-    if not isinstance(entries, list):
-        raise t.fail("draw", entries, "an array of tables [[monte_carlo.draw]] (double brackets)")
+    reseed_raw = _key_list(t, "reseed", "a list of dotted integer scenario keys (e.g. 'sensor.seed')")
     known = [p for p in parameter_names() if p != "model"]
     draws: list[Draw] = []
     taken = {a.key for a in axes} | set(reseed_raw)
-    for i, entry in enumerate(entries):
-        d = _Table(t.file, f"{t.prefix}draw[{i}].", entry, "a table of key = value ([[monte_carlo.draw]])")
+    for d in t.tables("draw"):
         name = d.string("name", allowed="a name of letters, digits, '.', '_', '-'")
         if not NAME_PATTERN.match(name) or any(x.name == name for x in draws):
             raise d.fail("name", name, "a unique name of letters, digits, '.', '_', '-'")
@@ -539,14 +538,7 @@ def _monte_carlo(t: _Table, axes: Sequence[Axis]) -> MonteCarlo:
         params = d.raw("parameters", [], allowed)
         if not isinstance(params, list) or not all(isinstance(p, str) and p in known for p in params):
             raise d.fail("parameters", params, allowed)
-        keys = d.raw("keys", [], "a list of dotted numeric scenario keys (e.g. 'disturbance[0].value')")
-        if not isinstance(keys, list) or not all(isinstance(k, str) for k in keys):
-            raise d.fail("keys", keys, "a list of dotted numeric scenario keys (e.g. 'disturbance[0].value')")
-        for k in keys:
-            try:
-                parse_key(k)
-            except ValueError as exc:
-                raise d.fail("keys", keys, f"a list of dotted scenario keys ({exc})") from None
+        keys = _key_list(d, "keys", "a list of dotted numeric scenario keys (e.g. 'disturbance[0].value')")
         if not params and not keys:
             raise d.fail("parameters", params, "at least one target: plant `parameters` or scenario `keys`")
         kind, a, b = _distribution(d)
