@@ -293,14 +293,15 @@ def plain_loop(fmu: FMU2Slave, m: PlainMatrices, n_steps: int, vr_in: list[int],
     return np.array(rows)
 
 
-def _plain_once(ctx: Context) -> Sample:
-    m = plain_matrices(ctx.design)
+def _plain_once(ctx: Context, name: str, loop: Callable[..., np.ndarray], controller: Any) -> Sample:
+    """Time one plain loop, `loop(fmu, controller, steps, vr_in, vr_out)`, after instantiating
+    as fmpy's examples do (the controller's matrices are made before, untimed)."""
     vr_in = [ctx.vr(n) for n in PLANT_INPUTS]
     vr_out = [ctx.vr(n) for n in PLANT_OUTPUTS]
     t0 = time.perf_counter()
-    fmu = _plain_instantiate(ctx, "plain")
+    fmu = _plain_instantiate(ctx, name)
     t1 = time.perf_counter()
-    data = plain_loop(fmu, m, ctx.steps, vr_in, vr_out)
+    data = loop(fmu, controller, ctx.steps, vr_in, vr_out)
     t2 = time.perf_counter()
     fmu.terminate()
     fmu.freeInstance()
@@ -322,7 +323,7 @@ def plain_fmpy_blocks(ctx: Context) -> Bench:
     return Bench("plain_fmpy_blocks", "FMU2Slave.getReal/setReal/doStep with lists, observer and servo as "
                  "separate numpy products (the blocks' equations), rows appended to a list",
                  "the loop and the final np.array (setup: FMU2Slave, instantiate, start values, initialise)",
-                 ctx.steps, once=lambda: _plain_once(ctx),
+                 ctx.steps, once=lambda: _plain_once(ctx, "plain", plain_loop, plain_matrices(ctx.design)),
                  check=lambda data: _check_plain(ctx, data, BLOCKS_TOLERANCE,
                                                  "plain fmpy loop (blocks' order of operations) ~ ours"))
 
@@ -354,27 +355,14 @@ def plain_loop_composed(fmu: FMU2Slave, c: CompiledLoop, n_steps: int, vr_in: li
     return np.array(rows)
 
 
-def _plain_composed_once(ctx: Context) -> Sample:
-    c = compile_loop(paper_loop(ctx.design, ctx.horizon))
-    vr_in = [ctx.vr(n) for n in PLANT_INPUTS]
-    vr_out = [ctx.vr(n) for n in PLANT_OUTPUTS]
-    t0 = time.perf_counter()
-    fmu = _plain_instantiate(ctx, "plain-composed")
-    t1 = time.perf_counter()
-    data = plain_loop_composed(fmu, c, ctx.steps, vr_in, vr_out)
-    t2 = time.perf_counter()
-    fmu.terminate()
-    fmu.freeInstance()
-    return Sample(t2 - t1, t1 - t0, data)
-
-
 @entry
 def plain_fmpy(ctx: Context) -> Bench:
     """The loop a user writes from fmpy's examples, with our controller as one numpy product."""
     return Bench("plain_fmpy", "FMU2Slave.getReal/setReal/doStep with lists, the controller (observer, "
                  "servo, compensation) as one numpy product of the composed matrix, rows appended to a list",
                  "the loop and the final np.array (setup: FMU2Slave, instantiate, start values, initialise)",
-                 ctx.steps, once=lambda: _plain_composed_once(ctx),
+                 ctx.steps, once=lambda: _plain_once(ctx, "plain-composed", plain_loop_composed,
+                                                     compile_loop(paper_loop(ctx.design, ctx.horizon))),
                  check=lambda data: _check_plain(ctx, data, PLAIN_TOLERANCE, "plain fmpy loop == ours"))
 
 
