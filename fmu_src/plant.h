@@ -68,7 +68,10 @@ void plant_free(Plant *plant);
 void plant_reset(Plant *plant);
 
 void plant_log(const Plant *plant, PlantStatus status, const char *category, const char *format, ...)
-#if defined(__GNUC__)
+#if defined(__MINGW32__)
+    /* mingw-w64 builds use its C99 printf (__USE_MINGW_ANSI_STDIO, set by CMakeLists.txt), not msvcrt's */
+    __attribute__((format(gnu_printf, 4, 5)))
+#elif defined(__GNUC__)
     __attribute__((format(printf, 4, 5)))
 #endif
     ;

@@ -18,9 +18,18 @@ if TYPE_CHECKING:
 
 def _build_fmu(args: argparse.Namespace) -> None:
     from .fmu_build import build_fmus
+    from .platforms import select
 
-    for path in build_fmus(Path(args.out) if args.out else Path("build/fmu").resolve()).values():
+    requested = None
+    if args.platforms:
+        requested = [name for item in args.platforms for name in item.split(",") if name]
+    platforms, skipped = select(requested)
+    for name, reason in skipped.items():
+        print(f"skipped {name}: {reason}", file=sys.stderr)
+    out = Path(args.out) if args.out else Path("build/fmu").resolve()
+    for path in build_fmus(out, platforms=platforms).values():
         print(path)
+    print(f"binaries for {', '.join(p.name for p in platforms)}", file=sys.stderr)
 
 
 def _info(args: argparse.Namespace) -> None:
@@ -93,6 +102,10 @@ def parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("build-fmu", help="build Heli3DoF.fmu (FMI 2.0) and Heli3DoF-fmi3.fmu (FMI 3.0)")
     b.add_argument("--out", help="output folder (default: build/fmu)")
+    b.add_argument("--platforms", nargs="+", metavar="PLATFORM",
+                   help="x86_64-linux, x86_64-windows, aarch64-linux (FMI 3 names, space- or "
+                        "comma-separated) or all (default: every platform whose toolchain is present; "
+                        "says which it skipped)")
     b.set_defaults(run=_build_fmu)
 
     i = sub.add_parser("info", help="print an FMU's interface")

@@ -2,8 +2,10 @@
 
 From the variable table (`fmu_src/variables.toml`) and the nominal parameter set this module
 generates the C header `variables.h`, both model descriptions, the FMI 3 build description and
-the FMU's documentation; CMake compiles the binaries with strict warnings; the FMUs are zipped
-with their `sources/` so that any importer can rebuild them (`fmpy.build.build_platform_binary`).
+the FMU's documentation; CMake compiles the binaries with strict warnings, for the host and for
+every other platform of `platforms.PLATFORMS` whose cross toolchain is present; the FMUs are
+zipped with their `sources/` so that any importer can rebuild them (`fmpy.build.build_platform_binary`,
+or the one-line compiler commands of the documentation).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import subprocess
 import uuid
 import xml.etree.ElementTree as ET
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +28,7 @@ from . import __version__
 from .errors import FMUError
 from .params import load_parameter_set
 from .paths import FMU_BUILD, FMU_SRC
+from .platforms import LINUX_AARCH64, LINUX_X86_64, WINDOWS_X86_64, Platform, fmu_platforms, host, select
 from .variables import TABLE, Variable, load_table
 
 MODEL_IDENTIFIER = "Heli3DoF"
@@ -297,16 +301,54 @@ def _to_xml(root: ET.Element) -> str:
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
-def render_documentation(model: Model) -> str:
-    """`documentation/index.html`: the equations (from the template) and the variable table."""
+def rebuild_commands(version: int) -> list[tuple[str, str]]:
+    """(toolchain, one shell line) that rebuilds the FMI `version` binary from `sources/`, run in
+    the unpacked FMU with FMI_HEADERS naming a folder with the standard's headers."""
+    c_files = [s for s in SOURCES if s.endswith(".c")] + [f"fmi{version}.c"]
+    posix = " ".join(f"sources/{name}" for name in c_files)
+    windows = " ".join(f"sources\\{name}" for name in c_files)
+
+    def gcc(compiler: str, folder: str, extension: str, flags: str, libraries: str = "") -> str:
+        target = f"binaries/{folder}/{MODEL_IDENTIFIER}{extension}"
+        return (f'mkdir -p binaries/{folder} && {compiler} -std=c99 -O2 -I sources -I "$FMI_HEADERS" {flags} '
+                f"{posix} {libraries}".rstrip() + f" -o {target}")
+
+    lin, win, arm = (p.folder(version) for p in (LINUX_X86_64, WINDOWS_X86_64, LINUX_AARCH64))
+    elf = "-shared -fPIC -fvisibility=hidden"
+    mac, intel = ("darwin64", "darwin64") if version == 2 else ("aarch64-darwin", "x86_64-darwin")
+    return [
+        ("Linux x86-64, gcc or clang", gcc("cc", lin, ".so", elf, "-lm")),
+        ("Linux ARM64, gcc cross compiler (gcc-aarch64-linux-gnu; natively: cc)",
+         gcc("aarch64-linux-gnu-gcc", arm, ".so", elf, "-lm")),
+        ("Windows x86-64, mingw-w64 (Debian gcc-mingw-w64-x86-64, or MSYS2)",
+         gcc("x86_64-w64-mingw32-gcc", win, ".dll", "-D__USE_MINGW_ANSI_STDIO=1 -shared -static")),
+        ("Windows x86-64, Visual Studio (cmd.exe; not tested here)",
+         f'mkdir binaries\\{win} & cl /O2 /LD /MT /I sources /I "%FMI_HEADERS%" {windows} '
+         f"/Fe:binaries\\{win}\\{MODEL_IDENTIFIER}.dll"),
+        (f"macOS, clang (Apple silicon; on Intel use {intel}; not tested here)",
+         gcc("clang", mac, ".dylib", "-dynamiclib -fvisibility=hidden")),
+        ("any platform with CMake, through fmpy",
+         "python -c \"from fmpy.build import build_platform_binary as b; "
+         "b('.', cmake_options={'CMAKE_C_STANDARD_LIBRARIES:STRING': '-lm'})\""),
+    ]
+
+
+def render_documentation(model: Model, version: int = 2, platforms: Sequence[Platform] = ()) -> str:
+    """`documentation/index.html`: the equations (from the template), the variable table, the
+    binaries the FMU carries and how to rebuild one from `sources/`."""
     rows = []
     for v in model.variables:
         start = "" if v.start is None else _number(v.start)
         rows.append("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in
                                      (v.name, v.vr, v.causality, v.variability, v.unit or "", start,
                                       v.description)) + "</tr>")
+    carried = "\n".join(f"<li><code>binaries/{p.folder(version)}/{p.library(MODEL_IDENTIFIER)}</code></li>"
+                         for p in platforms)
+    rebuild = "\n".join(f"<dt>{html.escape(label)}</dt>\n<dd><pre>{html.escape(line)}</pre></dd>"
+                         for label, line in rebuild_commands(version))
     template = (FMU_SRC / "documentation.html").read_text()
-    return template.replace("{{version}}", __version__).replace("{{variables}}", "\n".join(rows))
+    return (template.replace("{{version}}", __version__).replace("{{variables}}", "\n".join(rows))
+            .replace("{{platforms}}", carried).replace("{{rebuild}}", rebuild))
 
 
 # ---- compile and package -----------------------------------------------------------------------
@@ -337,42 +379,56 @@ def cmake_build(source: Path, build_dir: Path, options: dict[str, str] | None = 
                            f"{result.stdout}{result.stderr}")
 
 
-def compile_binaries(build_dir: Path, generated: Path, sanitize: bool = False) -> dict[int, Path]:
-    """Configure and build with CMake; the shared libraries for FMI 2 and FMI 3."""
-    cmake_build(FMU_SRC, build_dir, {"FMI_HEADERS": str(fmi_headers()), "HELI_GENERATED": str(generated),
-                                     "HELI_SANITIZE": "ON" if sanitize else "OFF"})
-    return {v: build_dir / f"fmi{v}" / f"{MODEL_IDENTIFIER}.so" for v in (2, 3)}
+def compile_binaries(build_dir: Path, generated: Path, sanitize: bool = False,
+                     platform: Platform | None = None) -> dict[int, Path]:
+    """Configure and build with CMake for `platform` (default: the host); the shared libraries
+    for FMI 2 and FMI 3."""
+    platform = platform or host()
+    options = {"FMI_HEADERS": str(fmi_headers()), "HELI_GENERATED": str(generated),
+               "HELI_SANITIZE": "ON" if sanitize else "OFF", **platform.cmake()}
+    cmake_build(FMU_SRC, build_dir, options)
+    return {v: build_dir / f"fmi{v}" / platform.library(MODEL_IDENTIFIER) for v in (2, 3)}
 
 
-def package(fmu: Path, version: int, binary: Path, model: Model, generated: Path) -> None:
-    """Zip one FMU: model description, binary, sources, documentation."""
-    platform = fmpy.platform if version == 2 else fmpy.platform_tuple
+def package(fmu: Path, version: int, binaries: dict[Platform, Path], model: Model, generated: Path) -> None:
+    """Zip one FMU: model description, a binary per platform, sources, documentation."""
     description = render_fmi2(model) if version == 2 else render_fmi3(model)
     tmp = fmu.with_suffix(".tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("modelDescription.xml", description)
-        z.write(binary, f"binaries/{platform}/{MODEL_IDENTIFIER}.so")
+        for platform, binary in binaries.items():
+            z.write(binary, f"binaries/{platform.folder(version)}/{platform.library(MODEL_IDENTIFIER)}")
         for name in SOURCES + (f"fmi{version}.c",):
             z.write(FMU_SRC / name, f"sources/{name}")
         z.write(generated / "variables.h", "sources/variables.h")
         if version == 3:
             z.writestr("sources/buildDescription.xml", render_build_description())
-        z.writestr("documentation/index.html", render_documentation(model))
+        z.writestr("documentation/index.html", render_documentation(model, version, list(binaries)))
     os.replace(tmp, fmu)
 
 
-def build_fmus(out: Path = FMU_BUILD, sanitize: bool = False) -> dict[int, Path]:
-    """Build both FMUs into `out`; returns {2: path, 3: path}."""
+def build_fmus(out: Path = FMU_BUILD, sanitize: bool = False,
+               platforms: Sequence[Platform] | None = None) -> dict[int, Path]:
+    """Build both FMUs into `out` with binaries for `platforms` (default: every platform whose
+    toolchain is present; the sanitizer build: the host only); returns {2: path, 3: path}."""
     out = Path(out)
+    if platforms is None:
+        platforms = [host()] if sanitize else select(None)[0]
     model = load_model()
     generated = out / "generated"
     generate(generated, model)
-    binaries = compile_binaries(out / ("cmake-asan" if sanitize else "cmake"), generated, sanitize)
+    built: dict[int, dict[Platform, Path]] = {2: {}, 3: {}}
+    for platform in platforms:
+        folder = "cmake" if platform.native else f"cmake-{platform.name}"
+        folder += "-asan" if sanitize else ""
+        binaries = compile_binaries(out / folder, generated, sanitize, platform)
+        for version, binary in binaries.items():
+            built[version][platform] = binary
     suffix = "-asan" if sanitize else ""
     fmus = {2: out / FMI2_NAME.replace(".fmu", f"{suffix}.fmu"),
             3: out / FMI3_NAME.replace(".fmu", f"{suffix}.fmu")}
     for version, path in fmus.items():
-        package(path, version, binaries[version], model, generated)
+        package(path, version, built[version], model, generated)
     return fmus
 
 
@@ -382,9 +438,20 @@ def _inputs_newer_than(target: Path) -> bool:
     return any(p.is_file() and p.stat().st_mtime > mtime for p in sources)
 
 
+def _lacks_platforms(fmu: Path) -> bool:
+    """The FMU misses a platform whose toolchain is present (installed after the last build)."""
+    try:
+        carried = set(fmu_platforms(fmu))
+    except (OSError, zipfile.BadZipFile):
+        return True
+    return any(p.name not in carried for p in select(None)[0])
+
+
 def ensure_fmus(out: Path = FMU_BUILD) -> dict[int, Path]:
-    """The built FMUs, (re)built first when missing or older than their sources."""
+    """The built FMUs, (re)built first when missing, older than their sources or without a
+    platform that can be built here."""
     fmus = {2: Path(out) / FMI2_NAME, 3: Path(out) / FMI3_NAME}
-    if not all(p.exists() for p in fmus.values()) or any(_inputs_newer_than(p) for p in fmus.values()):
+    if not all(p.exists() for p in fmus.values()) or any(_inputs_newer_than(p) or _lacks_platforms(p)
+                                                          for p in fmus.values()):
         return build_fmus(out)
     return fmus

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description, simulate_fmu
+from fmpy import extract, platform, platform_tuple, read_model_description, simulate_fmu
 from fmpy.build import build_platform_binary
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
@@ -228,7 +228,9 @@ def needed_libraries(folder: Path) -> list[str]:
     readelf = shutil.which("readelf")
     if readelf is None:
         pytest.skip("readelf is not installed (apt-get install binutils)")
-    (library,) = (folder / "binaries").rglob("*.so")
+    # the host's binary (the FMU also carries other platforms')
+    (library,) = [p for p in (folder / "binaries").rglob("*.so")
+                  if p.parent.name in (platform, platform_tuple)]
     result = subprocess.run([readelf, "-d", str(library)], capture_output=True, text=True, check=True)
     return re.findall(r"\(NEEDED\)\s+Shared library: \[([^\]]+)\]", result.stdout)
 

@@ -1,0 +1,381 @@
+"""The FMUs' three binaries (Linux x86-64, Windows x86-64, Linux ARM64), each run where it runs.
+
+A C driver of our own (tests/c/fmu_trajectory.c) is built for each platform with that platform's
+compiler and loads the binary from the unpacked FMU through that platform's loader: natively
+(dlopen) for Linux x86-64, under Wine (LoadLibrary/GetProcAddress) for Windows, under qemu-user
+(dlopen) for ARM64. It runs the same scripted trajectory on FMI 2 and FMI 3, Co-Simulation and
+Model Exchange (parameters, initialisation, 10 s of 1 ms steps with varying inputs, a state
+save/serialise/restore, reset, free) and prints every output's IEEE bits; the foreign runs must
+agree with the Linux x86-64 run to 1e-12 (rad, rad/s, V). They are in fact bitwise equal with
+Debian 12's gcc 12, mingw-w64 12, glibc 2.36 and Wine 8 (the test prints the count).
+
+Also: the exact folder names, the exported symbols of every binary (the standard's functions,
+nothing else), the libraries each needs, the documented one-line rebuilds, and that the SSP export
+carries the same FMU.
+
+The cross toolchains, Wine and qemu-user are installed by .ci/run. Missing locally, the tests that
+need them are skipped with the package to install; with CI=true they fail instead.
+"""
+
+from __future__ import annotations
+
+import html
+import os
+import re
+import shutil
+import struct
+import subprocess
+import zipfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import NoReturn
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+
+from orchestrator.fmu_build import fmi_headers
+from orchestrator.params import load_parameter_set
+from orchestrator.paths import BUILD
+from orchestrator.platforms import PLATFORMS, Platform, exported_symbols, fmu_platforms, imported_libraries
+from orchestrator.ssp import export_ssp
+
+from .fmu_harness import unzipped
+
+DRIVER = Path(__file__).parent / "c" / "fmu_trajectory.c"
+TIMEOUT = 180
+TOLERANCE = 1e-12  # rad, rad/s and V
+CFLAGS = ["-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror", "-Wpedantic"]
+
+#: The folders of the standards, written out here (not taken from orchestrator.platforms).
+FOLDERS = {2: {"x86_64-linux": "binaries/linux64/Heli3DoF.so",
+               "x86_64-windows": "binaries/win64/Heli3DoF.dll",
+               "aarch64-linux": "binaries/aarch64-linux/Heli3DoF.so"},
+           3: {"x86_64-linux": "binaries/x86_64-linux/Heli3DoF.so",
+               "x86_64-windows": "binaries/x86_64-windows/Heli3DoF.dll",
+               "aarch64-linux": "binaries/aarch64-linux/Heli3DoF.so"}}
+#: ELF e_machine / PE Machine of each platform's binaries.
+MACHINES = {"x86_64-linux": ("ELF", 0x3E), "aarch64-linux": ("ELF", 0xB7), "x86_64-windows": ("PE", 0x8664)}
+
+Run = dict[tuple[str, str, int], np.ndarray]
+
+
+def unavailable(reason: str) -> NoReturn:
+    """Skip with the reason, or fail in CI (CI=true), where .ci/run installs every tool."""
+    if os.environ.get("CI") == "true":
+        pytest.fail(f"{reason} (CI=true: .ci/run should have installed it)")
+    pytest.skip(reason)
+
+
+def toolchain(name: str) -> Platform:
+    platform = PLATFORMS[name]
+    reason = platform.missing()
+    if reason:
+        unavailable(f"{name}: {reason}")
+    return platform
+
+
+def tool(*candidates: str, package: str) -> str:
+    """The first of the programs (names on PATH or absolute paths) that exists."""
+    for candidate in candidates:
+        if shutil.which(candidate):
+            return str(shutil.which(candidate))
+        if os.path.isabs(candidate) and os.access(candidate, os.X_OK):
+            return candidate
+    unavailable(f"{candidates[0]} not found (apt-get install {package})")
+
+
+def standard_functions(version: int) -> set[str]:
+    """Every function the standard's header declares (fmpy ships the headers of the standard)."""
+    text = (fmi_headers() / f"fmi{version}Functions.h").read_text()
+    return set(re.findall(rf"FMI{version}_Export\s+\w+TYPE\s+(\w+);", text))
+
+
+def machine(library: Path) -> tuple[str, int]:
+    """("ELF", e_machine) or ("PE", Machine) from the file's header."""
+    data = library.read_bytes()
+    if data[:4] == b"\x7fELF":
+        return "ELF", struct.unpack_from("<H", data, 18)[0]
+    assert data[:2] == b"MZ", f"{library} is neither ELF nor PE"
+    offset = struct.unpack_from("<I", data, 0x3C)[0]
+    assert data[offset:offset + 4] == b"PE\0\0"
+    return "PE", struct.unpack_from("<H", data, offset + 4)[0]
+
+
+def parse(stdout: str) -> Run:
+    """The driver's lines: (case, phase, step) -> [t, 8 outputs] from their IEEE bits."""
+    rows: Run = {}
+    for line in stdout.splitlines():
+        fields = line.split()
+        if not fields:
+            continue
+        values = [struct.unpack(">d", bytes.fromhex(h))[0] for h in fields[3:]]
+        rows[(fields[0], fields[1], int(fields[2]))] = np.array(values)
+    return rows
+
+
+def compare(run: Run, reference: Run) -> tuple[float, int, int]:
+    """(largest |difference|, bitwise-equal values, all values); the keys must be the same."""
+    assert run.keys() == reference.keys(), "the runs printed different steps"
+    a = np.array([run[k] for k in sorted(reference)])
+    b = np.array([reference[k] for k in sorted(reference)])
+    same = int(np.sum(a.view(np.uint64) == b.view(np.uint64)))
+    return float(np.max(np.abs(a - b))), same, a.size
+
+
+# ---- fixtures ------------------------------------------------------------------------------------
+
+class Extracted:
+    """Both FMUs unpacked, with their tokens."""
+
+    def __init__(self, fmus: dict[int, str]) -> None:
+        self.directory = {v: Path(unzipped(fmus[v])) for v in (2, 3)}
+        self.token = {v: read_model_description(str(self.directory[v])).guid for v in (2, 3)}
+
+    def library(self, version: int, platform: str) -> Path:
+        return self.directory[version] / FOLDERS[version][platform]
+
+    def arguments(self, platform: str, convert=str) -> list[str]:  # noqa: ANN001
+        return [a for v in (2, 3) for a in (convert(self.library(v, platform)), self.token[v])]
+
+
+@pytest.fixture(scope="module")
+def extracted(fmus: dict[int, str]) -> Extracted:
+    return Extracted(fmus)
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("fmu-platforms")
+
+
+def build_driver(platform: Platform, out: Path, sources: Path) -> Path:
+    """The driver compiled with the platform's compiler."""
+    exe = out / f"fmu_trajectory-{platform.name}{'.exe' if platform.extension == '.dll' else ''}"
+    link = ["-static"] if platform.extension == ".dll" else ["-ldl"]
+    command = [platform.compiler, *CFLAGS, "-I", str(fmi_headers()), "-I", str(sources), str(DRIVER),
+               "-o", str(exe), *link]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT)
+    assert result.returncode == 0, f"compiling the driver failed:\n{' '.join(command)}\n{result.stderr}"
+    return exe
+
+
+def run_driver(command: list[str], out: Path, env: dict[str, str] | None = None) -> Run:
+    """Run the driver with its output in files, not pipes: Wine's helper processes inherit the
+    standard handles and would keep a pipe open after the program ends."""
+    with open(out.with_suffix(".out"), "w+") as stdout, open(out.with_suffix(".err"), "w+") as stderr:
+        code = subprocess.run(command, stdout=stdout, stderr=stderr, stdin=subprocess.DEVNULL,
+                              timeout=TIMEOUT, env={**os.environ, **(env or {})}).returncode
+        stdout.seek(0)
+        stderr.seek(0)
+        text, errors = stdout.read(), stderr.read()
+    assert code == 0, f"{' '.join(command)}\nexit status {code}\n--- stderr\n{errors[-4000:]}"
+    rows = parse(text)
+    assert len(rows) == 4 * (100 + 20 + 10), f"unexpected output:\n{text[:2000]}"
+    return rows
+
+
+@pytest.fixture(scope="module")
+def native(extracted: Extracted, workdir: Path) -> Run:
+    """The reference: the driver built with the host's cc, on the Linux x86-64 binaries."""
+    platform = toolchain("x86_64-linux")
+    exe = build_driver(platform, workdir, extracted.directory[2] / "sources")
+    return run_driver([str(exe), *extracted.arguments("x86_64-linux")], workdir / "native")
+
+
+class Wine:
+    """One Wine prefix (under build/) and one wineserver for the whole test run."""
+
+    def __init__(self) -> None:
+        self.wine = tool("wine64", "wine", "/usr/lib/wine/wine64", package="wine64")
+        self.server = tool("wineserver", "/usr/lib/wine/wineserver64", "/usr/lib/wine/wineserver",
+                           package="wine64")
+        self.prefix = BUILD / "wine"
+        self.env = {"WINEPREFIX": str(self.prefix), "WINEARCH": "win64", "WINEDEBUG": "-all",
+                    "WINEDLLOVERRIDES": "mscoree,mshtml=", "DISPLAY": ""}
+
+    def _call(self, *command: str) -> int:
+        # no pipes: the services wineboot starts inherit them and outlive the call
+        quiet = subprocess.DEVNULL
+        return subprocess.run(command, env={**os.environ, **self.env}, stdin=quiet, stdout=quiet,
+                              stderr=quiet, timeout=TIMEOUT).returncode
+
+    def start(self) -> None:
+        """A persistent wineserver (so each program starts in a fraction of a second), and for a
+        new prefix one wineboot."""
+        self.prefix.mkdir(parents=True, exist_ok=True)
+        assert self._call(self.server, "-p") == 0, f"{self.server} -p failed (WINEPREFIX={self.prefix})"
+        if not (self.prefix / "system.reg").is_file():
+            assert self._call(self.wine, "wineboot", "-i") == 0, f"wineboot failed (WINEPREFIX={self.prefix})"
+
+    def stop(self) -> None:
+        self._call(self.server, "-k")
+
+    @staticmethod
+    def path(path: Path) -> str:
+        """A host path as Wine sees it (drive Z: is the host's root)."""
+        return "Z:" + str(path.resolve()).replace("/", "\\")
+
+
+@pytest.fixture(scope="session")
+def wine() -> Iterator[Wine]:
+    w = Wine()
+    try:
+        w.start()
+        yield w
+    finally:
+        w.stop()
+
+
+# ---- the FMUs carry the three platforms, in the standards' folders -------------------------------
+
+@pytest.mark.parametrize("platform", list(FOLDERS[2]))
+def test_fmus_carry_the_platform(fmus: dict[int, str], version: int, platform: str) -> None:
+    toolchain(platform)
+    with zipfile.ZipFile(fmus[version]) as z:
+        names = set(z.namelist())
+    assert FOLDERS[version][platform] in names
+    assert platform in fmu_platforms(fmus[version])
+
+
+def test_fmu_platforms_lists_every_binary_folder(tmp_path: Path) -> None:
+    fmu = tmp_path / "x.fmu"
+    with zipfile.ZipFile(fmu, "w") as z:
+        for name in ("binaries/win64/X.dll", "binaries/aarch64-linux/X.so", "binaries/riscv64-linux/X.so",
+                     "binaries/x86_64-linux/", "sources/x.c"):
+            z.writestr(name, "")
+    assert fmu_platforms(fmu) == ["x86_64-windows", "aarch64-linux", "riscv64-linux"]
+
+
+@pytest.mark.parametrize("platform", list(FOLDERS[2]))
+def test_binary_is_for_its_platform_and_exports_only_fmi(extracted: Extracted, version: int,
+                                                        platform: str) -> None:
+    toolchain(platform)
+    library = extracted.library(version, platform)
+    assert machine(library) == MACHINES[platform]
+    exported = exported_symbols(library, PLATFORMS[platform])
+    assert sorted(exported) == sorted(standard_functions(version)), \
+        f"{library.name} for {platform}: stray {set(exported) - standard_functions(version)}, " \
+        f"missing {standard_functions(version) - set(exported)}"
+
+
+@pytest.mark.parametrize("platform", list(FOLDERS[2]))
+def test_binary_needs_only_system_libraries(extracted: Extracted, version: int, platform: str) -> None:
+    toolchain(platform)
+    library = extracted.library(version, platform)
+    needed = {n.lower() for n in imported_libraries(library, PLATFORMS[platform])}
+    system = {"kernel32.dll", "msvcrt.dll"} if platform.endswith("windows") else {"libc.so.6", "libm.so.6"}
+    assert needed and needed <= system, f"{platform} binary needs {sorted(needed - system)}"
+
+
+# ---- the binaries run where they run and agree with Linux x86-64 ---------------------------------
+
+def check_agrees(name: str, run: Run, reference: Run) -> None:
+    largest, same, total = compare(run, reference)
+    print(f"\n{name}: {total} values, {same} bitwise equal to Linux x86-64, largest |difference| {largest:g}")
+    assert largest <= TOLERANCE, f"{name} differs from Linux x86-64 by {largest:g}"
+
+
+def test_native_trajectory_exercises_the_model(native: Run) -> None:
+    """The script is not trivial: the plant moves on every axis, the amplifier limit is hit, the
+    four cases (FMI 2/3 x CS/ME) ran and ME (our RK4) is close to CS (the FMU's)."""
+    final = {case: native[(case, "A", 10000)] for case in ("fmi2-cs", "fmi2-me", "fmi3-cs", "fmi3-me")}
+    for values in final.values():
+        assert values[0] == 10.0 and np.all(np.abs(values[1:4]) > 1e-3)
+    for case in final:  # 12.5 V on V_f in the 50 steps before 3000: clamped to V_max = 10 V
+        assert native[(case, "A", 3000)][7] == 10.0 and native[(case, "A", 3100)][7] < 10.0
+    assert np.max(np.abs(final["fmi2-cs"][1:] - final["fmi2-me"][1:])) < 1e-6
+    np.testing.assert_array_equal(final["fmi2-cs"], final["fmi3-cs"])
+
+
+def test_compare_sees_a_difference(native: Run) -> None:
+    """Negative control: one output 1e-11 off is more than the tolerance."""
+    changed = dict(native)
+    key = ("fmi3-me", "A", 7000)
+    changed[key] = native[key].copy()
+    changed[key][2] += 1e-11
+    largest, same, total = compare(changed, native)
+    assert largest > TOLERANCE and same == total - 1
+
+
+def test_windows_binary_under_wine_agrees(extracted: Extracted, workdir: Path, native: Run,
+                                          wine: Wine) -> None:
+    platform = toolchain("x86_64-windows")
+    exe = build_driver(platform, workdir, extracted.directory[2] / "sources")
+    command = [wine.wine, str(exe), *extracted.arguments("x86_64-windows", wine.path)]
+    run = run_driver(command, workdir / "wine", wine.env)
+    check_agrees("x86_64-windows under Wine", run, native)
+
+
+def qemu() -> str:
+    return tool("qemu-aarch64", "qemu-aarch64-static", package="qemu-user")
+
+
+def test_arm64_binary_under_qemu_agrees(extracted: Extracted, workdir: Path, native: Run) -> None:
+    platform = toolchain("aarch64-linux")
+    exe = build_driver(platform, workdir, extracted.directory[2] / "sources")
+    assert platform.sysroot is not None
+    run = run_driver([qemu(), "-L", platform.sysroot, str(exe), *extracted.arguments("aarch64-linux")],
+                     workdir / "qemu")
+    check_agrees("aarch64-linux under qemu-user", run, native)
+
+
+# ---- the documented rebuilds ---------------------------------------------------------------------
+
+def documented_rebuilds(directory: Path) -> dict[str, str]:
+    """toolchain -> command line, as documentation/index.html shows them."""
+    text = (directory / "documentation" / "index.html").read_text()
+    pairs = re.findall(r"<dt>(.*?)</dt>\s*<dd><pre>(.*?)</pre></dd>", text, re.S)
+    return {html.unescape(label): html.unescape(line) for label, line in pairs}
+
+
+@pytest.mark.parametrize("platform, label", [("x86_64-linux", "Linux x86-64"),
+                                             ("aarch64-linux", "Linux ARM64"),
+                                             ("x86_64-windows", "Windows x86-64, mingw-w64")])
+def test_documented_rebuild_gives_a_clean_binary(extracted: Extracted, workdir: Path, version: int,
+                                                 platform: str, label: str) -> None:
+    """The documentation's one line, run verbatim in a copy with only the sources: a binary for
+    the platform in the standard's folder that exports exactly the standard's functions."""
+    toolchain(platform)
+    lines = [line for name, line in documented_rebuilds(extracted.directory[version]).items()
+             if name.startswith(label)]
+    assert len(lines) == 1, f"no single documented rebuild for {label}"
+    folder = workdir / f"rebuild-{platform}-fmi{version}"
+    shutil.rmtree(folder, ignore_errors=True)
+    shutil.copytree(extracted.directory[version] / "sources", folder / "sources")
+    result = subprocess.run(["bash", "-c", lines[0]], cwd=folder, capture_output=True, text=True,
+                            timeout=TIMEOUT, env={**os.environ, "FMI_HEADERS": str(fmi_headers())})
+    assert result.returncode == 0, f"{lines[0]}\n{result.stderr}"
+    library = folder / FOLDERS[version][platform]
+    assert machine(library) == MACHINES[platform]
+    assert set(exported_symbols(library, PLATFORMS[platform])) == standard_functions(version)
+
+
+def test_documented_linux_rebuild_runs_like_the_shipped_binary(extracted: Extracted, workdir: Path,
+                                                               native: Run) -> None:
+    """The rebuilt Linux x86-64 binaries (from the test above, or made here) drive the same
+    trajectory as the shipped ones."""
+    platform = toolchain("x86_64-linux")
+    libraries = []
+    for version in (2, 3):
+        folder = workdir / f"rebuild-native-fmi{version}"
+        shutil.rmtree(folder, ignore_errors=True)
+        shutil.copytree(extracted.directory[version] / "sources", folder / "sources")
+        line = next(line for name, line in documented_rebuilds(extracted.directory[version]).items()
+                    if name.startswith("Linux x86-64"))
+        subprocess.run(["bash", "-c", line], cwd=folder, check=True, timeout=TIMEOUT,
+                       env={**os.environ, "FMI_HEADERS": str(fmi_headers())})
+        libraries += [str(folder / FOLDERS[version]["x86_64-linux"]), extracted.token[version]]
+    exe = build_driver(platform, workdir, extracted.directory[2] / "sources")
+    check_agrees("documented gcc rebuild", run_driver([str(exe), *libraries], workdir / "rebuilt"), native)
+
+
+# ---- exchange ------------------------------------------------------------------------------------
+
+def test_ssp_carries_the_same_multi_platform_fmu(fmus: dict[int, str], tmp_path: Path) -> None:
+    ssp = export_ssp(tmp_path / "plant.ssp", [load_parameter_set("nominal")], fmus[2])
+    with zipfile.ZipFile(ssp) as z:
+        inside = z.read(f"resources/{Path(fmus[2]).name}")
+    assert inside == Path(fmus[2]).read_bytes()
+    (tmp_path / "inside.fmu").write_bytes(inside)
+    assert fmu_platforms(tmp_path / "inside.fmu") == fmu_platforms(fmus[2])
