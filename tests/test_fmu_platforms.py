@@ -34,10 +34,18 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
+from orchestrator.cli import main
 from orchestrator.fmu_build import fmi_headers
 from orchestrator.params import load_parameter_set
 from orchestrator.paths import BUILD
-from orchestrator.platforms import PLATFORMS, Platform, exported_symbols, fmu_platforms, imported_libraries
+from orchestrator.platforms import (
+    PLATFORMS,
+    Platform,
+    exported_symbols,
+    fmu_platforms,
+    imported_libraries,
+    select,
+)
 from orchestrator.ssp import export_ssp
 
 from .fmu_harness import unzipped
@@ -379,3 +387,49 @@ def test_ssp_carries_the_same_multi_platform_fmu(fmus: dict[int, str], tmp_path:
     assert inside == Path(fmus[2]).read_bytes()
     (tmp_path / "inside.fmu").write_bytes(inside)
     assert fmu_platforms(tmp_path / "inside.fmu") == fmu_platforms(fmus[2])
+
+
+# ---- choosing the platforms ----------------------------------------------------------------------
+
+def without(monkeypatch: pytest.MonkeyPatch, *programs: str) -> None:
+    """Pretend that `programs` are not installed."""
+    real = shutil.which
+
+    def which(name: str, *args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        return None if name in programs else real(name, *args, **kwargs)
+
+    monkeypatch.setattr("orchestrator.platforms.shutil.which", which)
+
+
+def test_default_skips_a_missing_toolchain_and_says_why(monkeypatch: pytest.MonkeyPatch) -> None:
+    without(monkeypatch, "x86_64-w64-mingw32-gcc")
+    chosen, skipped = select(None)
+    assert "x86_64-windows" not in [p.name for p in chosen] and chosen[0].name == "x86_64-linux"
+    assert skipped["x86_64-windows"] == ("x86_64-w64-mingw32-gcc not found "
+                                         "(apt-get install gcc-mingw-w64-x86-64)")
+
+
+def test_cli_reports_skipped_platforms(monkeypatch: pytest.MonkeyPatch, tmp_path: Path,
+                                       capsys: pytest.CaptureFixture[str]) -> None:
+    without(monkeypatch, "x86_64-w64-mingw32-gcc", "aarch64-linux-gnu-gcc")
+    assert main(["build-fmu", "--out", str(tmp_path)]) == 0
+    err = capsys.readouterr().err
+    assert "skipped x86_64-windows: x86_64-w64-mingw32-gcc not found" in err
+    assert "skipped aarch64-linux: aarch64-linux-gnu-gcc not found" in err
+    assert fmu_platforms(tmp_path / "Heli3DoF.fmu") == ["x86_64-linux"]
+    assert fmu_platforms(tmp_path / "Heli3DoF-fmi3.fmu") == ["x86_64-linux"]
+
+
+@pytest.mark.parametrize("argument, message", [
+    ("x86_64-linux,mips-linux", "--platforms: unknown platform mips-linux (allowed: x86_64-linux, "
+                                "x86_64-windows, aarch64-linux or all)"),
+    ("x86_64-windows", "--platforms: cannot build x86_64-windows: x86_64-w64-mingw32-gcc not found "
+                       "(apt-get install gcc-mingw-w64-x86-64)"),
+])
+def test_cli_refuses_what_it_cannot_build(monkeypatch: pytest.MonkeyPatch, tmp_path: Path,
+                                          capsys: pytest.CaptureFixture[str], argument: str,
+                                          message: str) -> None:
+    without(monkeypatch, "x86_64-w64-mingw32-gcc")
+    assert main(["build-fmu", "--out", str(tmp_path), "--platforms", argument]) == 2
+    assert capsys.readouterr().err.strip() == f"heli3dof: error: {message}"
+    assert not list(tmp_path.iterdir())
