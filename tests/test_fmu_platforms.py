@@ -48,12 +48,11 @@ from orchestrator.platforms import (
 )
 from orchestrator.ssp import export_ssp
 
+from . import platform_tools
 from .fmu_harness import unzipped
+from .platform_tools import TIMEOUT, Wine, qemu_aarch64
 
-DRIVER = Path(__file__).parent / "c" / "fmu_trajectory.c"
-TIMEOUT = 180
 TOLERANCE = 1e-12  # rad, rad/s and V
-CFLAGS = ["-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror", "-Wpedantic"]
 
 #: The folders of the standards, written out here (not taken from orchestrator.platforms).
 FOLDERS = {2: {"x86_64-linux": "binaries/linux64/Heli3DoF.so",
@@ -81,16 +80,6 @@ def toolchain(name: str) -> Platform:
     if reason:
         unavailable(f"{name}: {reason}")
     return platform
-
-
-def tool(*candidates: str, package: str) -> str:
-    """The first of the programs (names on PATH or absolute paths) that exists."""
-    for candidate in candidates:
-        if shutil.which(candidate):
-            return str(shutil.which(candidate))
-        if os.path.isabs(candidate) and os.access(candidate, os.X_OK):
-            return candidate
-    unavailable(f"{candidates[0]} not found (apt-get install {package})")
 
 
 def standard_functions(version: int) -> set[str]:
@@ -158,25 +147,14 @@ def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def build_driver(platform: Platform, out: Path, sources: Path) -> Path:
-    """The driver compiled with the platform's compiler."""
-    exe = out / f"fmu_trajectory-{platform.name}{'.exe' if platform.extension == '.dll' else ''}"
-    link = ["-static"] if platform.extension == ".dll" else ["-ldl"]
-    command = [platform.compiler, *CFLAGS, "-I", str(fmi_headers()), "-I", str(sources), str(DRIVER),
-               "-o", str(exe), *link]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT)
-    assert result.returncode == 0, f"compiling the driver failed:\n{' '.join(command)}\n{result.stderr}"
-    return exe
+    try:
+        return platform_tools.build_driver(platform, out, sources)
+    except RuntimeError as exc:
+        pytest.fail(str(exc))
 
 
 def run_driver(command: list[str], out: Path, env: dict[str, str] | None = None) -> Run:
-    """Run the driver with its output in files, not pipes: Wine's helper processes inherit the
-    standard handles and would keep a pipe open after the program ends."""
-    with open(out.with_suffix(".out"), "w+") as stdout, open(out.with_suffix(".err"), "w+") as stderr:
-        code = subprocess.run(command, stdout=stdout, stderr=stderr, stdin=subprocess.DEVNULL,
-                              timeout=TIMEOUT, env={**os.environ, **(env or {})}).returncode
-        stdout.seek(0)
-        stderr.seek(0)
-        text, errors = stdout.read(), stderr.read()
+    code, text, errors = platform_tools.run_to_files(command, out, env)
     assert code == 0, f"{' '.join(command)}\nexit status {code}\n--- stderr\n{errors[-4000:]}"
     rows = parse(text)
     assert len(rows) == 4 * (100 + 20 + 10), f"unexpected output:\n{text[:2000]}"
@@ -191,43 +169,13 @@ def native(extracted: Extracted, workdir: Path) -> Run:
     return run_driver([str(exe), *extracted.arguments("x86_64-linux")], workdir / "native")
 
 
-class Wine:
-    """One Wine prefix (under build/) and one wineserver for the whole test run."""
-
-    def __init__(self) -> None:
-        self.wine = tool("wine64", "wine", "/usr/lib/wine/wine64", package="wine64")
-        self.server = tool("wineserver", "/usr/lib/wine/wineserver64", "/usr/lib/wine/wineserver",
-                           package="wine64")
-        self.prefix = BUILD / "wine"
-        self.env = {"WINEPREFIX": str(self.prefix), "WINEARCH": "win64", "WINEDEBUG": "-all",
-                    "WINEDLLOVERRIDES": "mscoree,mshtml=", "DISPLAY": ""}
-
-    def _call(self, *command: str) -> int:
-        # no pipes: the services wineboot starts inherit them and outlive the call
-        quiet = subprocess.DEVNULL
-        return subprocess.run(command, env={**os.environ, **self.env}, stdin=quiet, stdout=quiet,
-                              stderr=quiet, timeout=TIMEOUT).returncode
-
-    def start(self) -> None:
-        """A persistent wineserver (so each program starts in a fraction of a second), and for a
-        new prefix one wineboot."""
-        self.prefix.mkdir(parents=True, exist_ok=True)
-        assert self._call(self.server, "-p") == 0, f"{self.server} -p failed (WINEPREFIX={self.prefix})"
-        if not (self.prefix / "system.reg").is_file():
-            assert self._call(self.wine, "wineboot", "-i") == 0, f"wineboot failed (WINEPREFIX={self.prefix})"
-
-    def stop(self) -> None:
-        self._call(self.server, "-k")
-
-    @staticmethod
-    def path(path: Path) -> str:
-        """A host path as Wine sees it (drive Z: is the host's root)."""
-        return "Z:" + str(path.resolve()).replace("/", "\\")
-
-
 @pytest.fixture(scope="session")
 def wine() -> Iterator[Wine]:
-    w = Wine()
+    """Wine started once per test run, in a prefix under build/ (booted when new)."""
+    try:
+        w = Wine(BUILD / "wine")
+    except LookupError as exc:
+        unavailable(str(exc))
     try:
         w.start()
         yield w
@@ -316,7 +264,10 @@ def test_windows_binary_under_wine_agrees(extracted: Extracted, workdir: Path, n
 
 
 def qemu() -> str:
-    return tool("qemu-aarch64", "qemu-aarch64-static", package="qemu-user")
+    try:
+        return qemu_aarch64()
+    except LookupError as exc:
+        unavailable(str(exc))
 
 
 def test_arm64_binary_under_qemu_agrees(extracted: Extracted, workdir: Path, native: Run) -> None:
@@ -337,23 +288,29 @@ def documented_rebuilds(directory: Path) -> dict[str, str]:
     return {html.unescape(label): html.unescape(line) for label, line in pairs}
 
 
-@pytest.mark.parametrize("platform, label", [("x86_64-linux", "Linux x86-64"),
-                                             ("aarch64-linux", "Linux ARM64"),
-                                             ("x86_64-windows", "Windows x86-64, mingw-w64")])
-def test_documented_rebuild_gives_a_clean_binary(extracted: Extracted, workdir: Path, version: int,
-                                                 platform: str, label: str) -> None:
-    """The documentation's one line, run verbatim in a copy with only the sources: a binary for
-    the platform in the standard's folder that exports exactly the standard's functions."""
-    toolchain(platform)
+def rebuild(extracted: Extracted, version: int, label: str, folder: Path) -> Path:
+    """The documentation's line for `label`, run verbatim by bash in `folder` holding only a copy
+    of the FMU's sources/; returns `folder`."""
     lines = [line for name, line in documented_rebuilds(extracted.directory[version]).items()
              if name.startswith(label)]
     assert len(lines) == 1, f"no single documented rebuild for {label}"
-    folder = workdir / f"rebuild-{platform}-fmi{version}"
     shutil.rmtree(folder, ignore_errors=True)
     shutil.copytree(extracted.directory[version] / "sources", folder / "sources")
     result = subprocess.run(["bash", "-c", lines[0]], cwd=folder, capture_output=True, text=True,
                             timeout=TIMEOUT, env={**os.environ, "FMI_HEADERS": str(fmi_headers())})
     assert result.returncode == 0, f"{lines[0]}\n{result.stderr}"
+    return folder
+
+
+@pytest.mark.parametrize("platform, label", [("x86_64-linux", "Linux x86-64"),
+                                             ("aarch64-linux", "Linux ARM64"),
+                                             ("x86_64-windows", "Windows x86-64, mingw-w64")])
+def test_documented_rebuild_gives_a_clean_binary(extracted: Extracted, workdir: Path, version: int,
+                                                 platform: str, label: str) -> None:
+    """A binary for the platform in the standard's folder that exports exactly the standard's
+    functions."""
+    toolchain(platform)
+    folder = rebuild(extracted, version, label, workdir / f"rebuild-{platform}-fmi{version}")
     library = folder / FOLDERS[version][platform]
     assert machine(library) == MACHINES[platform]
     assert set(exported_symbols(library, PLATFORMS[platform])) == standard_functions(version)
@@ -361,18 +318,12 @@ def test_documented_rebuild_gives_a_clean_binary(extracted: Extracted, workdir: 
 
 def test_documented_linux_rebuild_runs_like_the_shipped_binary(extracted: Extracted, workdir: Path,
                                                                native: Run) -> None:
-    """The rebuilt Linux x86-64 binaries (from the test above, or made here) drive the same
-    trajectory as the shipped ones."""
+    """The Linux x86-64 binaries rebuilt by the documented line drive the same trajectory as the
+    shipped ones."""
     platform = toolchain("x86_64-linux")
     libraries = []
     for version in (2, 3):
-        folder = workdir / f"rebuild-native-fmi{version}"
-        shutil.rmtree(folder, ignore_errors=True)
-        shutil.copytree(extracted.directory[version] / "sources", folder / "sources")
-        line = next(line for name, line in documented_rebuilds(extracted.directory[version]).items()
-                    if name.startswith("Linux x86-64"))
-        subprocess.run(["bash", "-c", line], cwd=folder, check=True, timeout=TIMEOUT,
-                       env={**os.environ, "FMI_HEADERS": str(fmi_headers())})
+        folder = rebuild(extracted, version, "Linux x86-64", workdir / f"rebuild-native-fmi{version}")
         libraries += [str(folder / FOLDERS[version]["x86_64-linux"]), extracted.token[version]]
     exe = build_driver(platform, workdir, extracted.directory[2] / "sources")
     check_agrees("documented gcc rebuild", run_driver([str(exe), *libraries], workdir / "rebuilt"), native)
