@@ -438,7 +438,7 @@ def _inputs_newer_than(target: Path) -> bool:
     return any(p.is_file() and p.stat().st_mtime > mtime for p in sources)
 
 
-def _lacks_platforms(fmu: Path) -> bool:
+def lacks_platforms(fmu: Path) -> bool:
     """The FMU misses a platform whose toolchain is present (installed after the last build)."""
     try:
         carried = set(fmu_platforms(fmu))
@@ -451,7 +451,7 @@ def ensure_fmus(out: Path = FMU_BUILD) -> dict[int, Path]:
     """The built FMUs, (re)built first when missing, older than their sources or without a
     platform that can be built here."""
     fmus = {2: Path(out) / FMI2_NAME, 3: Path(out) / FMI3_NAME}
-    if not all(p.exists() for p in fmus.values()) or any(_inputs_newer_than(p) or _lacks_platforms(p)
+    if not all(p.exists() for p in fmus.values()) or any(_inputs_newer_than(p) or lacks_platforms(p)
                                                           for p in fmus.values()):
         return build_fmus(out)
     return fmus

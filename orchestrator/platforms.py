@@ -41,7 +41,7 @@ class Platform:
     package: str                       #: the Debian package that brings the cross compiler
     cmake_options: tuple[tuple[str, str], ...] = ()
     sysroot: str | None = None         #: where the target's libc lives (cross builds)
-    objdump: str | None = None         #: the binutils that read the binary's export table
+    objdump: str | None = None         #: the objdump that reads a DLL's export table (ELF: readelf)
 
     def folder(self, version: int) -> str:
         """`binaries/<folder>` of this platform in an FMI `version` FMU."""
@@ -75,15 +75,14 @@ class Platform:
 
 
 LINUX_X86_64 = Platform("x86_64-linux", "linux64", ".so", "x86_64-linux-gnu-gcc", "gcc-x86-64-linux-gnu",
-                        (("CMAKE_SYSTEM_NAME", "Linux"), ("CMAKE_SYSTEM_PROCESSOR", "x86_64")),
-                        objdump="objdump")
+                        (("CMAKE_SYSTEM_NAME", "Linux"), ("CMAKE_SYSTEM_PROCESSOR", "x86_64")))
 WINDOWS_X86_64 = Platform("x86_64-windows", "win64", ".dll", "x86_64-w64-mingw32-gcc", "gcc-mingw-w64-x86-64",
                           (("CMAKE_SYSTEM_NAME", "Windows"), ("CMAKE_SYSTEM_PROCESSOR", "AMD64")),
                           objdump="x86_64-w64-mingw32-objdump")
 LINUX_AARCH64 = Platform("aarch64-linux", "aarch64-linux", ".so", "aarch64-linux-gnu-gcc",
                          "gcc-aarch64-linux-gnu",
                          (("CMAKE_SYSTEM_NAME", "Linux"), ("CMAKE_SYSTEM_PROCESSOR", "aarch64")),
-                         sysroot="/usr/aarch64-linux-gnu", objdump="aarch64-linux-gnu-objdump")
+                         sysroot="/usr/aarch64-linux-gnu")
 
 #: Every platform we build, by FMI 3 tuple; the host's first.
 PLATFORMS: dict[str, Platform] = {p.name: p for p in sorted(

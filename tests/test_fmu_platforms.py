@@ -32,10 +32,11 @@ from typing import NoReturn
 
 import numpy as np
 import pytest
-from fmpy import read_model_description
+from fmpy import read_model_description, simulate_fmu
+from fmpy.validation import validate_fmu
 
 from orchestrator.cli import main
-from orchestrator.fmu_build import fmi_headers
+from orchestrator.fmu_build import fmi_headers, lacks_platforms
 from orchestrator.params import load_parameter_set
 from orchestrator.paths import BUILD
 from orchestrator.platforms import (
@@ -69,7 +70,7 @@ Run = dict[tuple[str, str, int], np.ndarray]
 
 def unavailable(reason: str) -> NoReturn:
     """Skip with the reason, or fail in CI (CI=true), where .ci/run installs every tool."""
-    if os.environ.get("CI") == "true":
+    if os.environ.get("CI", "").lower() in ("true", "1", "yes"):
         pytest.fail(f"{reason} (CI=true: .ci/run should have installed it)")
     pytest.skip(reason)
 
@@ -192,6 +193,17 @@ def test_fmus_carry_the_platform(fmus: dict[int, str], version: int, platform: s
         names = set(z.namelist())
     assert FOLDERS[version][platform] in names
     assert platform in fmu_platforms(fmus[version])
+
+
+def test_multi_platform_fmus_validate_and_run_in_fmpy(fmus: dict[int, str], version: int) -> None:
+    """The three-platform FMUs (every toolchain present) pass fmpy's validation, and fmpy loads
+    and steps them here (it picks the host's binary among the three)."""
+    for platform in FOLDERS[version]:
+        toolchain(platform)
+    assert fmu_platforms(fmus[version]) == list(FOLDERS[version])
+    assert validate_fmu(fmus[version]) == []
+    result = simulate_fmu(fmus[version], stop_time=0.5, output=["elevation", "V_f_applied"])
+    assert result["time"][-1] == pytest.approx(0.5) and np.all(np.isfinite(result["elevation"]))
 
 
 def test_fmu_platforms_lists_every_binary_folder(tmp_path: Path) -> None:
@@ -350,6 +362,17 @@ def without(monkeypatch: pytest.MonkeyPatch, *programs: str) -> None:
         return None if name in programs else real(name, *args, **kwargs)
 
     monkeypatch.setattr("orchestrator.platforms.shutil.which", which)
+
+
+def test_an_fmu_without_an_available_platform_is_rebuilt(tmp_path: Path) -> None:
+    """ensure_fmus rebuilds an FMU that lacks a platform whose toolchain has appeared since."""
+    available = select(None)[0]
+    for carried, stale in ((available, False), (available[:1], len(available) > 1)):
+        fmu = tmp_path / f"{len(carried)}.fmu"
+        with zipfile.ZipFile(fmu, "w") as z:
+            for p in carried:
+                z.writestr(f"binaries/{p.folder(2)}/{p.library('Heli3DoF')}", "")
+        assert lacks_platforms(fmu) == stale
 
 
 def test_default_skips_a_missing_toolchain_and_says_why(monkeypatch: pytest.MonkeyPatch) -> None:
