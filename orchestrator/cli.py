@@ -103,9 +103,9 @@ def parser() -> argparse.ArgumentParser:
     b = sub.add_parser("build-fmu", help="build Heli3DoF.fmu (FMI 2.0) and Heli3DoF-fmi3.fmu (FMI 3.0)")
     b.add_argument("--out", help="output folder (default: build/fmu)")
     b.add_argument("--platforms", nargs="+", metavar="PLATFORM",
-                   help="x86_64-linux, x86_64-windows, aarch64-linux (FMI 3 names, space- or "
-                        "comma-separated) or all (default: every platform whose toolchain is present; "
-                        "says which it skipped)")
+                   help="x86_64-linux, x86_64-windows, aarch64-linux (FMI 3 names; linux64 and win64 "
+                        "work too; space- or comma-separated) or all (default: every platform whose "
+                        "toolchain is present; says which it skipped)")
     b.set_defaults(run=_build_fmu)
 
     i = sub.add_parser("info", help="print an FMU's interface")

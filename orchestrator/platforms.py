@@ -42,6 +42,7 @@ class Platform:
     cmake_options: tuple[tuple[str, str], ...] = ()
     sysroot: str | None = None         #: where the target's libc lives (cross builds)
     objdump: str | None = None         #: the objdump that reads a DLL's export table (ELF: readelf)
+    title: str = ""                    #: for people: "Windows x86-64"
 
     def folder(self, version: int) -> str:
         """`binaries/<folder>` of this platform in an FMI `version` FMU."""
@@ -75,14 +76,15 @@ class Platform:
 
 
 LINUX_X86_64 = Platform("x86_64-linux", "linux64", ".so", "x86_64-linux-gnu-gcc", "gcc-x86-64-linux-gnu",
-                        (("CMAKE_SYSTEM_NAME", "Linux"), ("CMAKE_SYSTEM_PROCESSOR", "x86_64")))
+                        (("CMAKE_SYSTEM_NAME", "Linux"), ("CMAKE_SYSTEM_PROCESSOR", "x86_64")),
+                        title="Linux x86-64")
 WINDOWS_X86_64 = Platform("x86_64-windows", "win64", ".dll", "x86_64-w64-mingw32-gcc", "gcc-mingw-w64-x86-64",
                           (("CMAKE_SYSTEM_NAME", "Windows"), ("CMAKE_SYSTEM_PROCESSOR", "AMD64")),
-                          objdump="x86_64-w64-mingw32-objdump")
+                          objdump="x86_64-w64-mingw32-objdump", title="Windows x86-64")
 LINUX_AARCH64 = Platform("aarch64-linux", "aarch64-linux", ".so", "aarch64-linux-gnu-gcc",
                          "gcc-aarch64-linux-gnu",
                          (("CMAKE_SYSTEM_NAME", "Linux"), ("CMAKE_SYSTEM_PROCESSOR", "aarch64")),
-                         sysroot="/usr/aarch64-linux-gnu")
+                         sysroot="/usr/aarch64-linux-gnu", title="Linux ARM64")
 
 #: Every platform we build, by FMI 3 tuple; the host's first.
 PLATFORMS: dict[str, Platform] = {p.name: p for p in sorted(
@@ -101,7 +103,8 @@ def select(requested: list[str] | None) -> tuple[list[Platform], dict[str, str]]
     """The platforms to build and the ones skipped with the reason.
 
     `requested` None or ["all"]: every platform whose toolchain is present (the host's always:
-    without it the FMU would not run here). Named platforms must all be buildable."""
+    without it the FMU would not run here). Named platforms (FMI 3 tuples, or FMI 2 folder
+    names) must all be buildable."""
     if requested is None or requested == ["all"]:
         chosen, skipped = [host()], {}
         for p in PLATFORMS.values():
@@ -113,11 +116,12 @@ def select(requested: list[str] | None) -> tuple[list[Platform], dict[str, str]]
             else:
                 skipped[p.name] = reason
         return chosen, skipped
-    unknown = [name for name in requested if name not in PLATFORMS]
+    by_folder = {p.fmi2_folder: p for p in PLATFORMS.values()}  # FMI 2 names work too: win64, linux64
+    unknown = [name for name in requested if name not in PLATFORMS and name not in by_folder]
     if unknown:
         raise FMUError(f"--platforms: unknown platform {', '.join(unknown)} "
                        f"(allowed: {', '.join(PLATFORMS)} or all)")
-    chosen = [PLATFORMS[name] for name in dict.fromkeys(requested)]
+    chosen = list(dict.fromkeys(PLATFORMS.get(name) or by_folder[name] for name in requested))
     missing = {p.name: p.missing() for p in chosen}
     bad = [f"{name}: {reason}" for name, reason in missing.items() if reason]
     if bad:

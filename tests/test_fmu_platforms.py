@@ -383,6 +383,12 @@ def test_default_skips_a_missing_toolchain_and_says_why(monkeypatch: pytest.Monk
                                          "(apt-get install gcc-mingw-w64-x86-64)")
 
 
+def test_fmi2_folder_names_select_the_same_platforms() -> None:
+    toolchain("aarch64-linux")
+    chosen, skipped = select(["linux64", "x86_64-linux", "aarch64-linux"])
+    assert [p.name for p in chosen] == ["x86_64-linux", "aarch64-linux"] and skipped == {}
+
+
 def test_cli_reports_skipped_platforms(monkeypatch: pytest.MonkeyPatch, tmp_path: Path,
                                        capsys: pytest.CaptureFixture[str]) -> None:
     without(monkeypatch, "x86_64-w64-mingw32-gcc", "aarch64-linux-gnu-gcc")
