@@ -10,8 +10,9 @@ agree with the Linux x86-64 run to 1e-12 (rad, rad/s, V). They are in fact bitwi
 Debian 12's gcc 12, mingw-w64 12, glibc 2.36 and Wine 8 (the test prints the count).
 
 Also: the exact folder names, the exported symbols of every binary (the standard's functions,
-nothing else), the libraries each needs, the documented one-line rebuilds, and that the SSP export
-carries the same FMU.
+nothing else), the libraries each needs, the documented one-line rebuilds (run verbatim; their
+binaries run the same trajectory where they run), the choice of platforms, and that the SSP
+export carries the same FMU.
 
 The cross toolchains, Wine and qemu-user are installed by .ci/run. Missing locally, the tests that
 need them are skipped with the package to install; with CI=true they fail instead.
@@ -133,8 +134,8 @@ class Extracted:
     def library(self, version: int, platform: str) -> Path:
         return self.directory[version] / FOLDERS[version][platform]
 
-    def arguments(self, platform: str, convert=str) -> list[str]:  # noqa: ANN001
-        return [a for v in (2, 3) for a in (convert(self.library(v, platform)), self.token[v])]
+    def libraries(self, platform: str) -> dict[int, Path]:
+        return {v: self.library(v, platform) for v in (2, 3)}
 
 
 @pytest.fixture(scope="module")
@@ -162,12 +163,27 @@ def run_driver(command: list[str], out: Path, env: dict[str, str] | None = None)
     return rows
 
 
+def run_on(platform: Platform, libraries: dict[int, Path], extracted: Extracted, workdir: Path,
+           request: pytest.FixtureRequest, name: str) -> Run:
+    """The driver built for `platform`, run where that platform's binaries run (natively, under
+    Wine, under qemu-user) on the FMI 2 and FMI 3 `libraries`; its output in workdir/name.*."""
+    exe = str(build_driver(platform, workdir, extracted.directory[2] / "sources"))
+    env, convert, prefix = None, str, []
+    if platform.extension == ".dll":
+        wine: Wine = request.getfixturevalue("wine")
+        env, convert, prefix = wine.env, Wine.path, [wine.wine]
+    elif not platform.native:
+        assert platform.sysroot is not None
+        prefix = [qemu(), "-L", platform.sysroot]
+    arguments = [a for v in (2, 3) for a in (convert(libraries[v]), extracted.token[v])]
+    return run_driver([*prefix, exe, *arguments], workdir / name, env)
+
+
 @pytest.fixture(scope="module")
-def native(extracted: Extracted, workdir: Path) -> Run:
+def native(extracted: Extracted, workdir: Path, request: pytest.FixtureRequest) -> Run:
     """The reference: the driver built with the host's cc, on the Linux x86-64 binaries."""
     platform = toolchain("x86_64-linux")
-    exe = build_driver(platform, workdir, extracted.directory[2] / "sources")
-    return run_driver([str(exe), *extracted.arguments("x86_64-linux")], workdir / "native")
+    return run_on(platform, extracted.libraries("x86_64-linux"), extracted, workdir, request, "native")
 
 
 @pytest.fixture(scope="session")
@@ -266,15 +282,6 @@ def test_compare_sees_a_difference(native: Run) -> None:
     assert largest > TOLERANCE and same == total - 1
 
 
-def test_windows_binary_under_wine_agrees(extracted: Extracted, workdir: Path, native: Run,
-                                          wine: Wine) -> None:
-    platform = toolchain("x86_64-windows")
-    exe = build_driver(platform, workdir, extracted.directory[2] / "sources")
-    command = [wine.wine, str(exe), *extracted.arguments("x86_64-windows", wine.path)]
-    run = run_driver(command, workdir / "wine", wine.env)
-    check_agrees("x86_64-windows under Wine", run, native)
-
-
 def qemu() -> str:
     try:
         return qemu_aarch64()
@@ -282,13 +289,14 @@ def qemu() -> str:
         unavailable(str(exc))
 
 
-def test_arm64_binary_under_qemu_agrees(extracted: Extracted, workdir: Path, native: Run) -> None:
-    platform = toolchain("aarch64-linux")
-    exe = build_driver(platform, workdir, extracted.directory[2] / "sources")
-    assert platform.sysroot is not None
-    run = run_driver([qemu(), "-L", platform.sysroot, str(exe), *extracted.arguments("aarch64-linux")],
-                     workdir / "qemu")
-    check_agrees("aarch64-linux under qemu-user", run, native)
+@pytest.mark.parametrize("platform, where", [("x86_64-windows", "under Wine"),
+                                             ("aarch64-linux", "under qemu-user")])
+def test_shipped_binary_agrees_with_linux_x86_64(extracted: Extracted, workdir: Path, native: Run,
+                                                 request: pytest.FixtureRequest, platform: str,
+                                                 where: str) -> None:
+    run = run_on(toolchain(platform), extracted.libraries(platform), extracted, workdir, request,
+                 f"shipped-{platform}")
+    check_agrees(f"{platform} {where}", run, native)
 
 
 # ---- the documented rebuilds ---------------------------------------------------------------------
@@ -298,6 +306,11 @@ def documented_rebuilds(directory: Path) -> dict[str, str]:
     text = (directory / "documentation" / "index.html").read_text()
     pairs = re.findall(r"<dt>(.*?)</dt>\s*<dd><pre>(.*?)</pre></dd>", text, re.S)
     return {html.unescape(label): html.unescape(line) for label, line in pairs}
+
+
+#: The documented rebuilds the tests run: platform, start of the documentation's label.
+REBUILDS = [("x86_64-linux", "Linux x86-64"), ("aarch64-linux", "Linux ARM64"),
+            ("x86_64-windows", "Windows x86-64, mingw-w64")]
 
 
 def rebuild(extracted: Extracted, version: int, label: str, folder: Path) -> Path:
@@ -314,9 +327,7 @@ def rebuild(extracted: Extracted, version: int, label: str, folder: Path) -> Pat
     return folder
 
 
-@pytest.mark.parametrize("platform, label", [("x86_64-linux", "Linux x86-64"),
-                                             ("aarch64-linux", "Linux ARM64"),
-                                             ("x86_64-windows", "Windows x86-64, mingw-w64")])
+@pytest.mark.parametrize("platform, label", REBUILDS)
 def test_documented_rebuild_gives_a_clean_binary(extracted: Extracted, workdir: Path, version: int,
                                                  platform: str, label: str) -> None:
     """A binary for the platform in the standard's folder that exports exactly the standard's
@@ -328,17 +339,15 @@ def test_documented_rebuild_gives_a_clean_binary(extracted: Extracted, workdir: 
     assert set(exported_symbols(library, PLATFORMS[platform])) == standard_functions(version)
 
 
-def test_documented_linux_rebuild_runs_like_the_shipped_binary(extracted: Extracted, workdir: Path,
-                                                               native: Run) -> None:
-    """The Linux x86-64 binaries rebuilt by the documented line drive the same trajectory as the
-    shipped ones."""
-    platform = toolchain("x86_64-linux")
-    libraries = []
-    for version in (2, 3):
-        folder = rebuild(extracted, version, "Linux x86-64", workdir / f"rebuild-native-fmi{version}")
-        libraries += [str(folder / FOLDERS[version]["x86_64-linux"]), extracted.token[version]]
-    exe = build_driver(platform, workdir, extracted.directory[2] / "sources")
-    check_agrees("documented gcc rebuild", run_driver([str(exe), *libraries], workdir / "rebuilt"), native)
+@pytest.mark.parametrize("platform, label", REBUILDS)
+def test_documented_rebuild_agrees_with_the_shipped_binary(extracted: Extracted, workdir: Path, native: Run,
+                                                           request: pytest.FixtureRequest, platform: str,
+                                                           label: str) -> None:
+    """The binaries rebuilt by the documented line drive the same trajectory, where they run."""
+    folders = {v: rebuild(extracted, v, label, workdir / f"rebuild-{platform}-fmi{v}") for v in (2, 3)}
+    libraries = {v: folders[v] / FOLDERS[v][platform] for v in (2, 3)}
+    run = run_on(toolchain(platform), libraries, extracted, workdir, request, f"rebuilt-{platform}")
+    check_agrees(f"documented rebuild for {platform}", run, native)
 
 
 # ---- exchange ------------------------------------------------------------------------------------
