@@ -163,10 +163,11 @@ def run_driver(command: list[str], out: Path, env: dict[str, str] | None = None)
     return rows
 
 
-def run_on(platform: Platform, libraries: dict[int, Path], extracted: Extracted, workdir: Path,
-           request: pytest.FixtureRequest, name: str) -> Run:
-    """The driver built for `platform`, run where that platform's binaries run (natively, under
-    Wine, under qemu-user) on the FMI 2 and FMI 3 `libraries`; its output in workdir/name.*."""
+def driver_command(platform: Platform, libraries: dict[int, Path], tokens: dict[int, str],
+                   extracted: Extracted, workdir: Path,
+                   request: pytest.FixtureRequest) -> tuple[list[str], dict[str, str] | None]:
+    """(command, environment) that runs the driver built for `platform` where that platform's
+    binaries run (natively, under Wine, under qemu-user) on the FMI 2 and FMI 3 `libraries`."""
     exe = str(build_driver(platform, workdir, extracted.directory[2] / "sources"))
     env, convert, prefix = None, str, []
     if platform.extension == ".dll":
@@ -175,8 +176,15 @@ def run_on(platform: Platform, libraries: dict[int, Path], extracted: Extracted,
     elif not platform.native:
         assert platform.sysroot is not None
         prefix = [qemu(), "-L", platform.sysroot]
-    arguments = [a for v in (2, 3) for a in (convert(libraries[v]), extracted.token[v])]
-    return run_driver([*prefix, exe, *arguments], workdir / name, env)
+    arguments = [a for v in (2, 3) for a in (convert(libraries[v]), tokens[v])]
+    return [*prefix, exe, *arguments], env
+
+
+def run_on(platform: Platform, libraries: dict[int, Path], extracted: Extracted, workdir: Path,
+           request: pytest.FixtureRequest, name: str) -> Run:
+    """The driver's run on `libraries` where they run; its output in workdir/name.*."""
+    command, env = driver_command(platform, libraries, extracted.token, extracted, workdir, request)
+    return run_driver(command, workdir / name, env)
 
 
 @pytest.fixture(scope="module")
@@ -297,6 +305,20 @@ def test_shipped_binary_agrees_with_linux_x86_64(extracted: Extracted, workdir: 
     run = run_on(toolchain(platform), extracted.libraries(platform), extracted, workdir, request,
                  f"shipped-{platform}")
     check_agrees(f"{platform} {where}", run, native)
+
+
+@pytest.mark.parametrize("platform", list(FOLDERS[2]))
+def test_driver_fails_on_a_wrong_token_where_it_runs(extracted: Extracted, workdir: Path,
+                                                     request: pytest.FixtureRequest, platform: str) -> None:
+    """Negative control: a wrong GUID / instantiation token is refused by the binary, the driver
+    says so and exits 1, and that exit status comes back through Wine and qemu-user."""
+    command, env = driver_command(toolchain(platform), extracted.libraries(platform), {2: "{x}", 3: "{x}"},
+                                  extracted, workdir, request)
+    code, out, err = platform_tools.run_to_files(command, workdir / f"wrong-{platform}", env)
+    assert code == 1 and out == ""
+    for case in ("fmi2-cs", "fmi2-me", "fmi3-cs", "fmi3-me"):
+        assert f"fmu_trajectory: {case}: instantiate failed" in err
+    assert "the GUID does not match" in err and "the instantiationToken does not match" in err
 
 
 # ---- the documented rebuilds ---------------------------------------------------------------------
