@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import bisect
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -50,6 +50,12 @@ class Signal:
     def sample(self, t: np.ndarray) -> np.ndarray:
         """Values at all sample times `t` (increasing), as one array."""
         raise NotImplementedError
+
+    def sampler(self) -> Callable[[np.ndarray], np.ndarray]:
+        """A function that samples consecutive chunks of one time grid: called with `t[a:b]`,
+        then `t[b:c]`, ..., it returns what `sample(t)` gives for them (the master's chunks).
+        A stateless signal's `sample` already does; a signal with a recursion carries it over."""
+        return self.sample
 
     def reset(self) -> None:
         """Back to the initial state (nothing for a stateless signal)."""
@@ -253,6 +259,33 @@ class RateLimited(Signal):
             out[k] = value
         return out
 
+    def sampler(self) -> Callable[[np.ndarray], np.ndarray]:
+        """Chunks of `sample`'s recursion: the last value and time carry over to the next chunk."""
+        target = self.target.sampler()
+        carry: list[float] = []  # [value, time] after the first chunk
+
+        def chunk(t: np.ndarray) -> np.ndarray:
+            t = np.asarray(t, dtype=float)
+            goal = target(t)
+            out = np.empty_like(goal)
+            if not goal.size:
+                return out
+            start = 0
+            if not carry:  # the grid's first sample starts the recursion, as in `sample`
+                out[0] = float(goal[0]) if self.initial is None else self.initial
+                carry[:] = [float(out[0]), float(t[0])]
+                start = 1
+            value, last, rate = carry[0], carry[1], self.rate
+            for k, (g, tk) in enumerate(zip(goal[start:].tolist(), t[start:].tolist(), strict=True),
+                                        start=start):
+                dv = rate * (tk - last)
+                value += min(max(g - value, -dv), dv)
+                out[k], last = value, tk
+            carry[:] = [value, last]
+            return out
+
+        return chunk
+
 
 class Gusts(Signal):
     """Random wind gusts, seeded: "1 - cos" bumps on top of a `mean` value (N m).
@@ -327,6 +360,11 @@ class Reference:
     def sample(self, t: np.ndarray) -> np.ndarray:
         """r at all times, shape (len(t), 2)."""
         return np.column_stack([self.elevation.sample(t), self.travel.sample(t)])
+
+    def sampler(self) -> Callable[[np.ndarray], np.ndarray]:
+        """`sample` chunk by chunk (see `Signal.sampler`)."""
+        elevation, travel = self.elevation.sampler(), self.travel.sampler()
+        return lambda t: np.column_stack([elevation(t), travel(t)])
 
 
 class Sensor:

@@ -116,6 +116,7 @@ class Result:
     message: str = ""
     units: dict[str, str] = field(default_factory=lambda: dict(SIGNALS))
     notes: list[str] = field(default_factory=list)  # things the user should know (e.g. skipped parameters)
+    metrics: Any = None  # orchestrator.metrics.Metrics of every sample, computed by the master on the fly
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.data[:, COLUMN[name]]
@@ -160,21 +161,68 @@ def _stepper(plants: Sequence[Plant], inputs: np.ndarray, outputs: np.ndarray, h
     return _PythonStepper(plants, inputs, outputs, h)
 
 
-def run_loop(plant: Plant, loop: Loop) -> Result:
+class Recorder(Protocol):
+    """Where a run's samples go (`orchestrator.recording`): the master hands over every sample
+    of a run, in order, in chunks; the recorder keeps what it wants (in memory, on disk)."""
+
+    def add(self, start: int, rows: np.ndarray) -> None:
+        """Samples `start, start + 1, ...` as rows of the columns of SIGNALS (a reused buffer)."""
+        ...
+
+    def finish(self, status: str, message: str) -> Result:
+        """The run has ended (status, message of Result): the Result, with what was kept."""
+        ...
+
+
+class MemoryRecorder:
+    """Keeps every `every`-th sample and the last of `n` (sample indices from 0) in memory."""
+
+    def __init__(self, n: int, every: int = 1) -> None:
+        self.n, self.every = n, max(1, int(every))
+        self.chunks: list[np.ndarray] = []
+
+    def add(self, start: int, rows: np.ndarray) -> None:
+        if self.every == 1:
+            self.chunks.append(rows.copy())
+            return
+        index = np.arange(start, start + len(rows))
+        keep = (index % self.every == 0) | (index == self.n - 1)
+        self.chunks.append(rows[keep])
+
+    def finish(self, status: str, message: str) -> Result:
+        data = np.concatenate(self.chunks) if self.chunks else np.zeros((0, len(SIGNALS)))
+        self.chunks = []
+        return Result(data, status, message)
+
+
+#: Engines of `run_loops`: "auto" (the native kernel when it can run the loops, else Python),
+#: "native" (the kernel, or ValueError saying why not), "python" (the reference).
+ENGINES = ("auto", "native", "python")
+CHUNK_BYTES = 16 << 20           # working rows per chunk, all runs together
+CHUNK_MIN, CHUNK_MAX = 1024, 16384
+NOISE_BLOCK = 4096               # noise samples drawn at a time (the sensor's stream)
+
+
+def run_loop(plant: Plant, loop: Loop, recorder: Recorder | None = None, engine: str = "auto") -> Result:
     """Run the sampled-data loop from t = 0 to `loop.stop_time` (the plant is initialised)."""
-    return run_loops([plant], [loop])[0]
+    return run_loops([plant], [loop], recorders=None if recorder is None else [recorder], engine=engine)[0]
 
 
 def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int = 1,
-              check_every: int = 50) -> list[Result]:
-    """Run several loops in lockstep, one plant each; the control math of all runs is one matrix
-    product per sample. The loops must share the sample time, the stop time and the structure
-    of their controllers (observer on or off, quantisation, noise).
+              recorders: Sequence[Recorder] | None = None, engine: str = "auto") -> list[Result]:
+    """Run several loops in lockstep, one plant each; the control math of all runs is one affine
+    map per sample. The loops must share the sample time, the stop time and the structure of
+    their controllers (observer on or off, quantisation, noise).
 
-    `record_every`: keep every n-th sample (and the last); `check_every`: samples between the
-    divergence checks (a diverged run is still cut at its first sample out of range when every
-    sample is recorded).
+    Samples go in chunks to the `recorders` (default: in memory, every `record_every`-th sample
+    and the last) and to the metrics, computed on the fly from every sample (`Result.metrics`).
+    A run ends at its first sample out of range (`diverged`) or after a step the plant refused
+    (`error`); the others go on. `engine`: see ENGINES; both give the same numbers bitwise.
     """
+    from .metrics import OnlineMetrics
+
+    if engine not in ENGINES:
+        raise ValueError(f"run_loops: engine must be one of {ENGINES}, got {engine!r}")
     compiled = [compile_loop(loop) for loop in loops]
     first = loops[0]
     R, n, Ts = len(loops), first.n_samples, first.sample_time
@@ -182,11 +230,134 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
         if loop.n_samples != n or loop.sample_time != Ts or c.structure() != compiled[0].structure():
             raise ValueError("run_loops: all loops must share sample time, stop time and the controller "
                              "structure")
+    if recorders is None:
+        recorders = [MemoryRecorder(n, record_every) for _ in loops]
     L = compiled[0].layout
-    times = np.arange(n) * Ts
+    state = _State(plants, loops, compiled)
+    use_native = engine != "python" and not (why := _kernel_refusal(plants, loops)) and R > 0
+    if engine == "native" and not use_native:
+        raise ValueError(f"run_loops: the native kernel cannot run these loops: {why}")
+    step = _native_engine(state) if use_native else _python_engine(state)
+    metrics = [OnlineMetrics(n, Ts) for _ in loops]
+    exo_source = _Exogenous(loops)
+    noise = _Noise(compiled, state.q)
+    chunk = int(min(CHUNK_MAX, max(CHUNK_MIN, CHUNK_BYTES // (8 * L.width * max(R, 1)))))
+    chunk = min(chunk, n)
+    rows = np.zeros((R, chunk, L.width))
+    exo = np.zeros((chunk, R, 7))
+    ended = state.ended
+    for k0 in range(0, n, chunk):
+        count = min(chunk, n - k0)
+        exo_source.fill(exo, k0, count, Ts)
+        offset, stride = noise.offsets(count)
+        done = step(k0, count, exo, offset, stride, rows)
+        for i in range(R):
+            m = min(int(ended[i]), k0 + done) - k0
+            if m > 0:
+                sig = _signals(rows[i, :m], np.arange(k0, k0 + m) * Ts, compiled[i])
+                metrics[i].add(sig)
+                recorders[i].add(k0, sig)
+        if (ended < n).all():
+            break
 
-    # the working rows (one per run) and named views into them, made once
-    W = np.zeros((R, L.width))
+    results = []
+    for i in range(R):
+        status, message = state.outcome(i)
+        result = recorders[i].finish(status, message)
+        result.metrics = metrics[i].finish(status, message)
+        results.append(result)
+    return results
+
+
+def _kernel_refusal(plants: Sequence[Plant], loops: Sequence[Loop]) -> str:
+    """Why the native kernel cannot run these loops ("" if it can): it knows the shipped blocks
+    exactly (a subclass may change a block's behaviour) and the FMU plants."""
+    from .blocks import Compensator, DisturbanceObserver, LQServo, Reference, Saturation, Sensor
+
+    known = {"servo": (LQServo,), "observer": (DisturbanceObserver, type(None)),
+             "compensator": (Compensator,), "saturation": (Saturation,), "sensor": (Sensor,),
+             "reference": (Reference,)}
+    fields = set(Loop.__dataclass_fields__)
+    extra = fields - set(known) - {"sample_time", "stop_time", "u0", "disturbances", "excitation",
+                                    "max_angle", "max_rate"}
+    for loop in loops:
+        for name, types in known.items():
+            block = getattr(loop, name)
+            if type(block) not in types:
+                return f"{name} is a {type(block).__name__}, the kernel knows {[t.__name__ for t in types]}"
+        for name in extra:  # a loop field added after the kernel was written
+            if getattr(loop, name) != Loop.__dataclass_fields__[name].default:
+                return f"the kernel does not know the loop's {name}"
+    if not all(hasattr(p, "native_spec") for p in plants):
+        return "a plant is not an FMU (no native_spec)"
+    from .native import MAX_COLUMNS
+
+    width = compile_loop(loops[0]).layout
+    if width.out - width.counts > MAX_COLUMNS:
+        return f"the affine map has more than {MAX_COLUMNS} inputs"
+    return ""
+
+
+class _State:
+    """What both engines share: the working rows, the compiled maps as arrays, the outcome."""
+
+    def __init__(self, plants: Sequence[Plant], loops: Sequence[Loop],
+                 compiled: Sequence[CompiledLoop]) -> None:
+        self.plants, self.loops, self.compiled = list(plants), list(loops), list(compiled)
+        R = len(loops)
+        L = compiled[0].layout
+        self.n, self.Ts = loops[0].n_samples, loops[0].sample_time
+        self.W = np.zeros((R, L.width))
+        W = self.W
+        W[:, L.one] = 1.0
+        for i, c in enumerate(compiled):
+            W[i, L.V:L.V + 2] = c.u0  # "previous" voltage: hover
+            W[i, L.xc:L.xc + L.nc] = c.x0
+            W[i, L.y:L.y + 6] = plants[i].outputs()
+        self.q = np.array([c.q for c in compiled]).reshape(R, 3)
+        self.quantised = compiled[0].quantised
+        if not compiled[0].observer:  # derivative filter starts at rest on the first measurement
+            Y, q = W[:, L.y:L.y + 3], self.q
+            # quantised as every later sample
+            W[:, L.xc + 3:L.xc + 6] = q * np.floor((Y + q / 2.0) / q) if self.quantised else Y
+        self.F = np.ascontiguousarray(np.stack([c.F for c in compiled])) if R else np.zeros((0, 0, 0))
+        self.v_max = np.array([c.v_max for c in compiled], dtype=float)
+        self.limits = np.array([[lp.max_angle, lp.max_angle, np.inf, lp.max_rate, lp.max_rate, lp.max_rate]
+                                for lp in loops], dtype=float).reshape(R, 6)
+        self.ended = np.full(R, self.n, dtype=np.int64)
+        self.status = np.zeros(R, dtype=np.int32)       # 0 going or done, 1 diverged, 2 plant error
+        self.fmi_status = np.zeros(R, dtype=np.int32)
+        self.y_end = np.zeros((R, 6))
+        self.failure = [""] * R                         # a plant error's message
+
+    def outcome(self, i: int) -> tuple[str, str]:
+        """Status and message of run i."""
+        k = int(self.ended[i])
+        if self.status[i] == 1:
+            return "diverged", _diverged_message(k * self.Ts, self.y_end[i], self.loops[i])
+        if self.status[i] == 2:
+            messages = self.failure[i] or " | ".join(getattr(self.plants[i], "messages", [])[-3:])
+            return "error", (f"plant error at t = {(k - 1) * self.Ts:.6g} s: "
+                             f"{messages or 'the FMU returned an error status'}")
+        return "ok", ""
+
+
+Engine = Any  # (k0, count, exo, offset, offset_stride, rows) -> samples done
+
+
+def _native_engine(state: _State) -> Engine:
+    from .native import Kernel
+
+    c = state.compiled[0]
+    kernel = Kernel(state.plants, c.layout, state.W, state.F, state.q, state.v_max, state.limits, c.quantised,
+                    state.Ts, state.n, state.ended, state.status, state.fmi_status, state.y_end)
+    return kernel.run
+
+
+def _python_engine(state: _State) -> Engine:
+    """The reference: the same sample, numpy call by numpy call, as the kernel does it in C."""
+    R, n, Ts, W = len(state.loops), state.n, state.Ts, state.W
+    L = state.compiled[0].layout
     Y, INPUTS = W[:, L.y:L.y + 6], W[:, L.V:L.V + 5]
     # per-sample views; for a single run, 1-D ones (numpy's small-array overhead is per dimension)
     def per_run(a: np.ndarray) -> np.ndarray:
@@ -196,125 +367,115 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
     S, OUT = per_run(W[:, L.s]), per_run(W[:, L.out:L.width])
     XG_next, CMD = per_run(W[:, L.out:L.cmd]), per_run(W[:, L.cmd:L.cmd + 2])
     V, EXO = per_run(W[:, L.V:L.V + 2]), per_run(W[:, L.dist:L.exc + 2])
-    W[:, L.one] = 1.0
-    for i, c in enumerate(compiled):
-        W[i, L.V:L.V + 2] = c.u0  # "previous" voltage: hover
-        W[i, L.xc:L.xc + L.nc] = c.x0
-        Y[i] = plants[i].outputs()
-
-    # signals known in advance, per sample and run: [w_d, w_p, w_t, r_eps, r_lam, exc_f, exc_b]
-    exo = np.zeros((n, R, 7))
-    for i, loop in enumerate(loops):
-        for name, signal in loop.disturbances.items():
-            exo[:, i, PLANT_INPUTS.index(name) - 2] = signal.sample(times)
-        exo[:, i, 3:5] = loop.reference.sample(times)
-        for name, signal in loop.excitation.items():
-            exo[:, i, 5 + EXCITATION_INPUTS.index(name)] = signal.sample(times)
-
-    # One product per run, F^T as a transposed view: numpy then takes its own loop (no BLAS),
-    # so a run's numbers do not depend on how many runs share the product, nor on their order.
-    F3 = np.stack([c.F for c in compiled])
-    FT, S_mm, OUT_mm = ((F3[0].T, S, OUT) if R == 1 else
-                        (F3.transpose(0, 2, 1), S[:, None, :], OUT[:, None, :]))
-    q = np.array([c.q for c in compiled])
-    hi = per_run(np.array([[c.v_max, c.v_max] for c in compiled]))
+    # F s as the elementwise products summed along each row (numpy's pairwise sum, which the
+    # kernel reproduces; a BLAS product would round differently with the number of runs)
+    F = per_run(state.F)
+    S_b = S if R == 1 else S[:, None, :]
+    P = np.zeros(F.shape)
+    hi = per_run(np.repeat(state.v_max[:, None], 2, axis=1))
     lo = -hi
-    q_k = per_run(q)
-    quantised, noisy = compiled[0].quantised, compiled[0].structure()[2]
-    offset = np.repeat((q / 2.0)[None], 4096, axis=0)  # (block, R, 3): half a count (+ noise)
-    rngs = [np.random.default_rng(c.seed) for c in compiled]
-    if not compiled[0].observer:  # derivative filter starts at rest on the first measurement
-        meas0 = q * np.floor((Y[:, :3] + q / 2.0) / q) if quantised else Y[:, :3].copy()  # as per sample
-        W[:, L.xc + 3:L.xc + 6] = meas0
-
-    kept = np.unique(np.r_[np.arange(0, n, record_every), n - 1])
-    data = np.zeros((R, len(kept), L.width))  # per run contiguous
-    slot_array = np.full(n, -1)
-    slot_array[kept] = np.arange(len(kept))
-    slot = slot_array.tolist()  # list indexing is cheaper than numpy's per sample
-    stepper = _stepper(plants, INPUTS, Y, Ts)
+    q_k = per_run(state.q)
+    quantised = state.quantised
+    limits, ended, status, y_end = state.limits, state.ended, state.status, state.y_end
+    stepper = _stepper(state.plants, INPUTS, Y, Ts)
     step_all = stepper.step
-    limits = np.array([[lp.max_angle, lp.max_angle, np.inf, lp.max_rate, lp.max_rate, lp.max_rate]
-                       for lp in loops])
-    outcome = _Outcome(n, loops)
-    add, divide, floor, matmul = np.add, np.divide, np.floor, np.matmul
-    exo = exo[:, 0] if R == 1 else exo
-    offset_k = offset[:, 0] if R == 1 else offset
-    noise_row = offset_k[0]
+    add, divide, floor, multiply, reduce = np.add, np.divide, np.floor, np.multiply, np.add.reduce
 
-    for k in range(n):
-        if noisy and k % 4096 == 0:
-            for i, c in enumerate(compiled):
-                offset[:, i] = noise_block(rngs[i], c.noise_std) + q[i] / 2.0
-        if k % check_every == 0 or k == n - 1:
+    def run(k0: int, count: int, exo: np.ndarray, offset: np.ndarray, offset_stride: int,
+            rows: np.ndarray) -> int:
+        exo_k = exo[:, 0] if R == 1 else exo
+        offsets = offset.reshape(-1, R, 3)
+        offsets_k = offsets[:, 0] if R == 1 else offsets
+        noise_row = offsets_k[0]
+        for i in range(count):
+            k = k0 + i
             for bad in np.nonzero(~(np.abs(Y) <= limits).all(axis=1))[0].tolist():
-                outcome.diverge(bad, k, times[k], Y[bad])
-            if outcome.all_ended():
-                break
-        # sensor
-        if quantised:
-            if noisy:
-                noise_row = offset_k[k % 4096]
-            add(Y3, noise_row, out=C)
-            divide(C, q_k, out=C)  # (np.floor_divide is one call, but 5x slower on many runs)
-            floor(C, out=C)
-        else:
-            C[...] = Y3
-        # observer or derivative filter, servo, compensation: one product; then the amplifier limit
-        EXO[...] = exo[k]
-        matmul(S_mm, FT, out=OUT_mm)
-        XG[...] = XG_next
-        clip(CMD, lo, hi, out=V)
-        j = slot[k]
-        if j >= 0:
-            data[:, j] = W
-        if k == n - 1:
-            break
-        if step_all(k * Ts) >= 0:
-            for i in range(R):
-                if _failed(stepper, i):
-                    outcome.fail(i, k + 1, f"plant error at t = {times[k]:.6g} s: "
-                                 f"{_failure_message(stepper, plants[i], i)}")
-            if outcome.all_ended():
-                break
+                if ended[bad] == n:
+                    ended[bad], status[bad], y_end[bad] = k, 1, Y[bad]
+            if (ended < n).all():
+                return i
+            # sensor
+            if quantised:
+                if offset_stride:
+                    noise_row = offsets_k[i]
+                add(Y3, noise_row, out=C)
+                divide(C, q_k, out=C)  # (np.floor_divide is one call, but 5x slower on many runs)
+                floor(C, out=C)
+            else:
+                C[...] = Y3
+            # observer or derivative filter, servo, compensation: one map; then the amplifier limit
+            EXO[...] = exo_k[i]
+            multiply(F, S_b, out=P)
+            reduce(P, axis=-1, out=OUT)
+            XG[...] = XG_next
+            clip(CMD, lo, hi, out=V)
+            rows[:, i] = W
+            if k == n - 1:
+                return i + 1
+            if step_all(k * Ts) >= 0:
+                for r in range(R):
+                    if ended[r] == n and _failed(stepper, r):
+                        ended[r], status[r] = k + 1, 2
+                        state.failure[r] = _failure_text(stepper, r) or " | ".join(
+                            getattr(state.plants[r], "messages", [])[-3:])
+                if (ended < n).all():
+                    return i + 1
+        return count
 
-    results = []
-    for i in range(R):
-        rows, row_times = data[i], times[kept]
-        valid = kept < outcome.ended[i]
-        if outcome.status[i] == "diverged" and record_every == 1:
-            # cut at the first sample out of range, as a check at every sample would
-            out_of_range = ~(np.abs(rows[:, :6]) <= limits[i]).all(axis=1) & (kept <= outcome.ended[i])
-            if out_of_range.any():
-                cut = int(np.argmax(out_of_range))
-                valid = np.arange(len(kept)) < cut
-                outcome.message[i] = _diverged_message(row_times[cut], rows[cut], loops[i])
-        m = int(valid.sum())  # the valid samples are a prefix
-        results.append(Result(_signals(rows[:m], row_times[:m], compiled[i]), outcome.status[i],
-                              outcome.message[i]))
-    return results
+    return run
 
 
-class _Outcome:
-    """Per run: the first sample that is no longer valid, the status and its message."""
+class _Exogenous:
+    """The signals known in advance, per sample and run: [w_d, w_p, w_t, r_eps, r_lam, exc_f, exc_b],
+    sampled chunk by chunk (`Signal.sampler`)."""
 
-    def __init__(self, n: int, loops: Sequence[Loop]) -> None:
-        self.n, self.loops = n, loops
-        self.ended = np.full(len(loops), n)
-        self.status = ["ok"] * len(loops)
-        self.message = [""] * len(loops)
+    def __init__(self, loops: Sequence[Loop]) -> None:
+        self.samplers: list[list[tuple[int | slice, Any]]] = []
+        for loop in loops:
+            run: list[tuple[int | slice, Any]] = []
+            for name, signal in loop.disturbances.items():
+                run.append((PLANT_INPUTS.index(name) - 2, signal.sampler()))
+            run.append((slice(3, 5), loop.reference.sampler()))
+            for name, signal in loop.excitation.items():
+                run.append((5 + EXCITATION_INPUTS.index(name), signal.sampler()))
+            self.samplers.append(run)
 
-    def diverge(self, i: int, k: int, t: float, y: np.ndarray) -> None:
-        if self.ended[i] == self.n:
-            self.ended[i], self.status[i] = k, "diverged"
-            self.message[i] = _diverged_message(t, y, self.loops[i])
+    def fill(self, exo: np.ndarray, k0: int, count: int, Ts: float) -> None:
+        times = np.arange(k0, k0 + count) * Ts
+        exo[:count] = 0.0
+        for i, run in enumerate(self.samplers):
+            for column, sampler in run:
+                exo[:count, i, column] = sampler(times)
 
-    def fail(self, i: int, k: int, message: str) -> None:
-        if self.ended[i] == self.n:
-            self.ended[i], self.status[i], self.message[i] = k, "error", message
 
-    def all_ended(self) -> bool:
-        return bool((self.ended < self.n).all())
+class _Noise:
+    """The sensor's offsets per sample (half a count plus the noise), 3 per run: constant without
+    noise (stride 0), else drawn in blocks of NOISE_BLOCK per run, as `Sensor.step` draws them."""
+
+    def __init__(self, compiled: Sequence[CompiledLoop], q: np.ndarray) -> None:
+        self.noisy = bool(compiled) and compiled[0].structure()[2]
+        self.half = np.ascontiguousarray(q / 2.0)
+        self.compiled = list(compiled)
+        self.rngs = [np.random.default_rng(c.seed) for c in compiled]
+        self.blocks = np.zeros((0, len(compiled), 3))
+        self.position = 0
+
+    def offsets(self, count: int) -> tuple[np.ndarray, int]:
+        if not self.noisy:
+            return self.half, 0
+        R = len(self.compiled)
+        parts = []
+        need = count
+        while need > 0:
+            if self.position == len(self.blocks):
+                self.blocks = np.stack([noise_block(self.rngs[i], c.noise_std, NOISE_BLOCK) + self.half[i]
+                                        for i, c in enumerate(self.compiled)], axis=1)
+                self.position = 0
+            take = min(need, len(self.blocks) - self.position)
+            parts.append(self.blocks[self.position:self.position + take])
+            self.position += take
+            need -= take
+        return np.ascontiguousarray(np.concatenate(parts)).reshape(count, R, 3), 3 * R
 
 
 def _diverged_message(t: float, y: np.ndarray, loop: Loop) -> str:
@@ -328,11 +489,9 @@ def _failed(stepper: Any, i: int) -> bool:
     return int(stepper.status(i)) > 1
 
 
-def _failure_message(stepper: Any, plant: Plant, i: int) -> str:
-    if isinstance(stepper, _PythonStepper):
-        return stepper.failures[i]
-    messages = getattr(plant, "messages", [])
-    return " | ".join(messages[-3:]) or "the FMU returned an error status"
+def _failure_text(stepper: Any, i: int) -> str:
+    """The Python stepper's message of plant i's failure ("" for FMUs: their log says it)."""
+    return stepper.failures[i] if isinstance(stepper, _PythonStepper) else ""
 
 
 def _signals(rows: np.ndarray, times: np.ndarray, c: CompiledLoop) -> np.ndarray:

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from .master import Result
+from .master import COLUMN, Result
 
 SETTLING_FRACTION = 0.02
 SETTLING_BAND = 2e-3  # rad
@@ -103,3 +103,110 @@ def compute_metrics(result: Result, onset: float | None = None) -> Metrics:
         final_w_d_est=float(result["w_d_est"][last].mean()), final_w_d=float(result["w_d"][last].mean()),
         peak_voltage=float(max(np.abs(result["V_f"]).max(), np.abs(result["V_b"]).max())),
         time_saturated=float(np.count_nonzero(clamped)) * dt)
+
+
+class OnlineMetrics:
+    """`compute_metrics` of a run fed chunk by chunk (rows of the columns of SIGNALS, every sample
+    in order), keeping only running figures: the same numbers, bitwise, without the trajectory.
+
+    Before the onset is known, the figures from t = 0 and those from the onset on are kept side
+    by side; the settling time needs the last sample outside a band known only at the end, so the
+    samples that are outside every band below them ("suffix maxima" of |error| above
+    SETTLING_BAND) are kept: a handful.
+    """
+
+    def __init__(self, n: int, sample_time: float) -> None:
+        self.n, self.ts = n, sample_time
+        self.count = 0
+        self.onset_index: int | None = None
+        self.whole, self.since_onset = _Deviation(), _Deviation()
+        self.tail = np.zeros((0, 3))  # [time, w_d_est, w_d] of the last FINAL_WINDOW s
+        self.t_first = self.t_second = self.t_last = 0.0
+        self.clamped = 0
+        self.peak_voltage = -math.inf
+
+    def add(self, rows: np.ndarray) -> None:
+        """The next samples (in order)."""
+        m = len(rows)
+        if m == 0:
+            return
+        start = self.count
+        t = rows[:, COLUMN["time"]]
+        if start == 0:
+            self.t_first = float(t[0])
+        if start <= 1 < start + m:
+            self.t_second = float(t[1 - start])
+        self.t_last = float(t[-1])
+        error = rows[:, COLUMN["elevation_ref"]] - rows[:, COLUMN["elevation"]]
+        self.whole.add(start, t, error)
+        if self.onset_index is None:
+            torques = rows[:, COLUMN["w_d"]:COLUMN["w_t"] + 1]
+            active = np.nonzero(np.any(torques != 0.0, axis=1))[0]
+            if active.size:
+                self.onset_index = start + int(active[0])
+        if self.onset_index is not None:
+            j = max(0, self.onset_index - start)
+            self.since_onset.add(start + j, t[j:], error[j:])
+        tail = np.column_stack([t, rows[:, COLUMN["w_d_est"]], rows[:, COLUMN["w_d"]]])
+        self.tail = np.concatenate([self.tail, tail])
+        self.tail = self.tail[self.tail[:, 0] >= self.t_last - FINAL_WINDOW]
+        self.clamped += int(np.count_nonzero((rows[:, COLUMN["V_f_cmd"]] != rows[:, COLUMN["V_f"]])
+                                             | (rows[:, COLUMN["V_b_cmd"]] != rows[:, COLUMN["V_b"]])))
+        self.peak_voltage = max(self.peak_voltage, float(np.abs(rows[:, COLUMN["V_f"]]).max()),
+                                float(np.abs(rows[:, COLUMN["V_b"]]).max()))
+        self.count += m
+
+    def finish(self, status: str, message: str) -> Metrics:
+        """The metrics of the samples added (those of `compute_metrics` on them as one Result)."""
+        if self.count == 0:
+            nan = math.nan
+            return Metrics(status, message, 0.0, 0.0, nan, nan, nan, nan, None, nan, nan, nan, 0.0)
+        if self.onset_index is None:
+            t0, dev = 0.0, self.whole
+        else:
+            t0, dev = self.onset_index * self.ts, self.since_onset  # the time column's value
+        peak = dev.peak
+        band = max(SETTLING_FRACTION * peak, SETTLING_BAND)
+        last = self.tail[:, 0] >= self.t_last - FINAL_WINDOW
+        dt = self.t_second - self.t_first if self.count > 1 else 0.0
+        return Metrics(
+            status=status, message=message, t_end=self.t_last, onset=t0, peak_elevation_deviation=peak,
+            peak_time=dev.peak_time, elevation_dip=max(0.0, dev.max_error), settling_band=band,
+            settling_time=dev.settling_time(band, t0, self.count, self.ts),
+            final_w_d_est=float(self.tail[last, 1].mean()), final_w_d=float(self.tail[last, 2].mean()),
+            peak_voltage=self.peak_voltage, time_saturated=float(self.clamped) * dt)
+
+
+class _Deviation:
+    """Running figures of the elevation error from some sample on."""
+
+    def __init__(self) -> None:
+        self.peak, self.peak_time, self.max_error = -math.inf, math.nan, -math.inf
+        self.records: list[tuple[float, int]] = []  # (|error|, sample): decreasing |error|, later samples
+
+    def add(self, start: int, t: np.ndarray, error: np.ndarray) -> None:
+        if not len(error):
+            return
+        size = np.abs(error)
+        i = int(np.argmax(size))
+        if size[i] > self.peak:  # strictly: the first sample of the largest deviation, as argmax
+            self.peak, self.peak_time = float(size[i]), float(t[i])
+        self.max_error = max(self.max_error, float(error.max()))
+        # samples larger than every later one in this chunk, above the smallest band
+        later = np.maximum.accumulate(size[::-1])[::-1]
+        later = np.r_[later[1:], -math.inf]
+        mark = np.nonzero((size > later) & (size > SETTLING_BAND))[0]
+        top = float(size.max())
+        while self.records and self.records[-1][0] <= top:
+            self.records.pop()
+        self.records += [(float(size[j]), start + int(j)) for j in mark.tolist()]
+
+    def settling_time(self, band: float, start: float, n: int, ts: float) -> float | None:
+        """`settling_time` of these samples: from the last one outside the band."""
+        outside = [k for size, k in self.records if size > band]
+        if not outside:
+            return 0.0
+        last = outside[-1]
+        if last == n - 1:
+            return None
+        return max(0.0, (last + 1) * ts - start)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -650,6 +650,18 @@ class Sum(Signal):
         for p in self.parts:
             out = out + p.sample(t)
         return out
+
+    def sampler(self) -> Callable[[np.ndarray], np.ndarray]:
+        """`sample` chunk by chunk (see `Signal.sampler`)."""
+        parts = [p.sampler() for p in self.parts]
+
+        def chunk(t: np.ndarray) -> np.ndarray:
+            out = np.zeros(np.shape(t))
+            for part in parts:
+                out = out + part(t)
+            return out
+
+        return chunk
 
     def reset(self) -> None:
         for p in self.parts:

@@ -284,8 +284,10 @@ def test_too_little_excitation_names_the_groups(tmp_path: Path):
             assert f"  - {g} ({GROUPS[g].formula}" in message, (name, g)
         for g in absent:
             assert g not in message, (name, g)
-        if name == "hover":  # only u0 = gravity_e / (2 thrust_e) shows
-            assert "only a combination of thrust_e, gravity_e is determined" in message
+        if name == "hover":  # only u0 = gravity_e / (2 thrust_e) shows; the two weigh alike in the
+            # weakest direction, so their order follows the last bits of the log
+            assert re.search("only a combination of (thrust_e, gravity_e|gravity_e, thrust_e) is determined",
+                             message), message
 
 
 def test_bad_options_are_clear():

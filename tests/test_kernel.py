@@ -1,0 +1,148 @@
+"""The native closed-loop kernel against the Python path (the reference): every shipped scenario
+and study, FMI 2 and 3, the same numbers bitwise (so the angles within 1e-12 rad); a run's
+numbers do not depend on its group or on the chunking; loops the kernel does not know fall
+back to the Python path; the metrics computed on the fly equal those of the whole trajectory."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import orchestrator.master as master
+from orchestrator.blocks import LQServo
+from orchestrator.master import COLUMN, Loop, Result, run_loop, run_loops
+from orchestrator.metrics import compute_metrics
+from orchestrator.plant import FMUPlant, resolve_fmu
+from orchestrator.scenario import Scenario, build_loop, load_scenario
+from orchestrator.study import load_study
+
+from .test_compiled import fmu, make_loop
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = sorted((ROOT / "scenarios").glob("*.toml"))
+STUDIES = sorted((ROOT / "scenarios" / "studies").glob("*.toml"))
+CAP = 6.0  # s: the scenarios are cut here (after the disturbance onsets of the shipped ones)
+ANGLES = [COLUMN["elevation"], COLUMN["pitch"], COLUMN["travel"]]
+
+
+def plant_for(scenario: Scenario, fmu_spec: str | None = None, name: str = "plant") -> FMUPlant:
+    params = scenario.plant.parameters
+    base = scenario.file.parent if scenario.file else None
+    return FMUPlant(resolve_fmu(fmu_spec or scenario.plant.fmu, base), params.values,
+                    variable_map=scenario.plant.variables, initial_inputs=[params.u0, params.u0, 0, 0, 0],
+                    instance_name=name)
+
+
+def both(scenarios: list[Scenario], fmu_spec: str | None = None) -> dict[str, list[Result]]:
+    out = {}
+    for engine in ("python", "native"):
+        plants = [plant_for(s, fmu_spec, f"p{i}") for i, s in enumerate(scenarios)]
+        try:
+            out[engine] = run_loops(plants, [build_loop(s) for s in scenarios], engine=engine)
+        finally:
+            for p in plants:
+                p.close()
+    return out
+
+
+def assert_same(a: Result, b: Result) -> None:
+    assert (a.status, a.message) == (b.status, b.message)
+    assert a.data.shape == b.data.shape
+    assert np.abs(a.data[:, ANGLES] - b.data[:, ANGLES]).max(initial=0.0) <= 1e-12
+    assert np.array_equal(a.data, b.data)  # in fact bitwise, every signal
+    assert a.metrics == b.metrics
+
+
+def cut(scenario: Scenario) -> Scenario:
+    return dataclasses.replace(scenario, stop_time=min(scenario.stop_time, CAP))
+
+
+@pytest.mark.parametrize("fmu_spec", ["builtin", "builtin-fmi3"], ids=["fmi2", "fmi3"])
+@pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
+def test_kernel_equals_python_on_every_scenario(path: Path, fmu_spec: str) -> None:
+    scenario = cut(load_scenario(path))
+    runs = both([scenario], fmu_spec)
+    python, native = runs["python"][0], runs["native"][0]
+    assert_same(python, native)
+    assert python.status in ("ok", "diverged")  # identify-release.toml diverges at 3.9 s (pitch at pi/2)
+    assert np.abs(python.data[:, ANGLES]).max() > 1e-4  # the loop moved
+    assert native.metrics == compute_metrics(native)  # on the fly == from the whole trajectory
+
+
+@pytest.mark.parametrize("path", STUDIES, ids=[p.stem for p in STUDIES])
+def test_kernel_equals_python_on_every_study(path: Path) -> None:
+    """Up to six runs of each study, in one lockstep group per structure, both engines; then
+    each native run again alone: the group does not change a number."""
+    pytest.importorskip("pythonfmu") if path.stem == "plant-swap" else None
+    study = load_study(path)
+    picks = sorted({0, 1, study.n_runs // 2, study.n_runs - 1, *range(2, min(study.n_runs, 6))})
+    scenarios = [cut(study.scenario(study.run(i))) for i in picks]
+    groups: dict[object, list[Scenario]] = {}
+    for s in scenarios:
+        key = (s.plant.fmu, master.compile_loop(build_loop(s)).structure(), s.stop_time)
+        groups.setdefault(key, []).append(s)
+    for members in groups.values():
+        runs = both(members)
+        for a, b in zip(runs["python"], runs["native"], strict=True):
+            assert_same(a, b)
+        alone = both(members[-1:])["native"][0]
+        assert_same(alone, runs["native"][-1])
+
+
+def test_failing_and_diverging_runs_match_between_engines() -> None:
+    def loops() -> list[Loop]:
+        unstable = make_loop(stop_time=4.0)
+        unstable.servo = LQServo(dataclasses.replace(unstable.servo.design, K_d=-unstable.servo.design.K_d),
+                                 0.02)
+        return [make_loop(stop_time=4.0), unstable, make_loop(stop_time=4.0, torque=1e308)]
+
+    out = {e: run_loops([fmu(name=f"{e}{i}") for i in range(3)], loops(), engine=e)
+           for e in ("python", "native")}
+    for a, b in zip(out["python"], out["native"], strict=True):
+        assert_same(a, b)
+    assert [r.status for r in out["native"]] == ["ok", "diverged", "error"]
+
+
+@pytest.mark.parametrize("noise", [False, True], ids=["quantised", "noisy"])
+def test_chunking_does_not_change_a_number(monkeypatch: pytest.MonkeyPatch, noise: bool) -> None:
+    """Chunks of 7 samples (across the noise blocks, the rate limiter's recursion, the records)
+    give the run of the default chunks, with every 3rd sample recorded."""
+    whole = run_loops([fmu(name="w")], [make_loop(noise=noise, stop_time=9.0)], record_every=3)[0]
+    monkeypatch.setattr(master, "CHUNK_MIN", 7)
+    monkeypatch.setattr(master, "CHUNK_MAX", 7)
+    for engine in ("native", "python"):
+        small = run_loops([fmu(name="s")], [make_loop(noise=noise, stop_time=9.0)], record_every=3,
+                          engine=engine)[0]
+        assert_same(whole, small)
+
+
+class AntiWindupServo(LQServo):
+    """A servo the kernel does not know (as a block with a new behaviour would be)."""
+
+
+def test_unknown_blocks_fall_back_to_the_python_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    loop = make_loop(stop_time=1.0)
+    plain = run_loop(fmu(name="k"), loop, engine="native")
+    custom = make_loop(stop_time=1.0)
+    custom.servo = AntiWindupServo(custom.servo.design, 0.02)
+    with pytest.raises(ValueError, match="servo is a AntiWindupServo"):
+        run_loop(fmu(name="n"), custom, engine="native")
+    used: list[str] = []
+    python_engine = master._python_engine
+    monkeypatch.setattr(master, "_python_engine", lambda state: used.append("py") or python_engine(state))
+    fallback = run_loop(fmu(name="f"), custom)
+    assert used == ["py"]
+    assert_same(plain, fallback)  # same equations, so the same numbers
+
+
+def test_a_non_fmu_plant_runs_on_the_python_path() -> None:
+    from orchestrator.monolithic import ScipyPlant
+    from orchestrator.params import load_parameter_set
+
+    P = load_parameter_set("nominal")
+    plant = ScipyPlant(P.values, np.array([P.u0, P.u0, 0, 0, 0]))
+    assert "not an FMU" in master._kernel_refusal([plant], [make_loop(stop_time=0.1)])
+    assert run_loop(plant, make_loop(stop_time=0.1)).status == "ok"
