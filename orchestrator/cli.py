@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import math
 import os
 import sys
@@ -86,8 +87,20 @@ def _design(args: argparse.Namespace) -> None:
           end="" if not args.json else "\n")
 
 
-def parser() -> argparse.ArgumentParser:
-    """The command-line interface."""
+#: (command, help, module, its argument function, its main): imported only when that command runs.
+LAZY_COMMANDS = (
+    ("identify", "estimate plant parameters from logged runs (docs/identification.md)", ".identify",
+     "add_identify_arguments", "identify_main"),
+    ("export-ssp", "the plant FMU and its parameter sets as an SSP package", ".ssp",
+     "add_export_ssp_arguments", "export_ssp_main"),
+    ("batch", "run a study file: many runs on a process pool or Dask (docs/batch.md)", ".batch",
+     "add_batch_arguments", "batch_main"),
+)
+
+
+def parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The command-line interface; with `command`, only that one of LAZY_COMMANDS is complete
+    (so that `heli3dof run` does not import identification, SSP and batch code)."""
     p = argparse.ArgumentParser(prog="heli3dof", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -121,21 +134,13 @@ def parser() -> argparse.ArgumentParser:
                    help="design even when the hover voltage u0 is negative (hover needs downward thrust)")
     g.set_defaults(run=_design)
 
-    from .identify import add_identify_arguments, identify_main
-    from .ssp import add_export_ssp_arguments, export_ssp_main
-
-    n = sub.add_parser("identify", help="estimate plant parameters from logged runs (docs/identification.md)")
-    add_identify_arguments(n)
-    n.set_defaults(run=identify_main)
-    e = sub.add_parser("export-ssp", help="the plant FMU and its parameter sets as an SSP package")
-    add_export_ssp_arguments(e)
-    e.set_defaults(run=export_ssp_main)
-
-    from .batch import add_batch_arguments, batch_main
-
-    s = sub.add_parser("batch", help="run a study file: many runs on a process pool or Dask (docs/batch.md)")
-    add_batch_arguments(s)
-    s.set_defaults(run=batch_main)
+    # commands whose arguments live in their (heavy) modules: imported only for that command
+    for name, help_text, module, add_arguments, command_main in LAZY_COMMANDS:
+        c = sub.add_parser(name, help=help_text)
+        if command is None or command == name:
+            m = importlib.import_module(module, __package__)
+            getattr(m, add_arguments)(c)
+            c.set_defaults(run=getattr(m, command_main))
     return p
 
 
@@ -143,7 +148,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point: user errors print one clear message and exit 2, without a traceback.
 
     A subcommand may return an exit status (e.g. `run`: 1 when the run diverged)."""
-    args = parser().parse_args(argv)
+    words = list(sys.argv[1:] if argv is None else argv)
+    command = next((w for w in words if not w.startswith("-")), None)
+    args = parser(command).parse_args(words)
     try:
         code = args.run(args)
     except Heli3DoFError as exc:

@@ -22,9 +22,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import control as ct
 import numpy as np
 
+from .design_cache import cached
 from .errors import DesignError
 from .linear_model import LinearModel, augmented_system, extended_system, linear_model
 from .params import load_parameter_set
@@ -179,9 +179,17 @@ def _fmt_complex(z: complex) -> str:
 
 # --- discretisation -------------------------------------------------------------------------
 
+def _ct() -> Any:
+    """python-control, imported when a design needs it (its import costs about a second)."""
+    import control
+
+    return control
+
+
 def discretise(A: np.ndarray, B: np.ndarray, sample_time: float) -> tuple[np.ndarray, np.ndarray]:
     """Zero-order-hold discretisation (python-control `c2d`): Phi, Gamma for `sample_time` s."""
     ts = check_sample_time(sample_time)
+    ct = _ct()
     sysd = ct.c2d(ct.ss(A, B, np.eye(A.shape[0]), np.zeros((A.shape[0], B.shape[1]))), ts, method="zoh")
     return np.asarray(sysd.A), np.asarray(sysd.B)
 
@@ -200,7 +208,7 @@ def discrete_extended_system(model: LinearModel, sample_time: float) -> tuple[np
 def lq_riccati(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Continuous LQ gain by Riccati (python-control `lqr`), paper sign: u = K x."""
     try:
-        K, _, _ = ct.lqr(A, B, Q, R)
+        K, _, _ = _ct().lqr(A, B, Q, R)
     except Exception as exc:  # python-control raises several kinds for an impossible design
         raise DesignError(f"Riccati design failed for these Q, R ({exc}); is (A, Q) detectable?") from None
     return -np.asarray(K)
@@ -209,7 +217,7 @@ def lq_riccati(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np
 def dlq_riccati(Phi: np.ndarray, Gamma: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Discrete LQ gain by Riccati (python-control `dlqr`), paper sign: u[k] = K x[k]."""
     try:
-        K, _, _ = ct.dlqr(Phi, Gamma, Q, R)
+        K, _, _ = _ct().dlqr(Phi, Gamma, Q, R)
     except Exception as exc:
         raise DesignError(f"discrete Riccati design failed for these Q, R ({exc})") from None
     return -np.asarray(K)
@@ -281,6 +289,7 @@ def lq_lmi(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
     return np.asarray(F.value) @ np.linalg.inv(np.asarray(X.value))
 
 
+@cached
 def lq_servo(model: LinearModel, Q: Any = None, R: Any = None, sample_time: float = DEFAULT_SAMPLE_TIME,
              method: str = "riccati") -> ServoDesign:
     """LQ servo (paper Section 3.1-3.2) for the extended system, continuous and discrete.
@@ -319,6 +328,7 @@ def _noise(name: str, value: Any, default: tuple[float, ...], allow_zero: bool) 
     return v
 
 
+@cached
 def disturbance_observer(model: LinearModel, sample_time: float = DEFAULT_SAMPLE_TIME,
                          method: str = "place", poles: Sequence[complex] | None = None,
                          process_noise: Sequence[float] | None = None,
@@ -348,8 +358,8 @@ def disturbance_observer(model: LinearModel, sample_time: float = DEFAULT_SAMPLE
         Gn = np.zeros((7, 4))
         Gn[3:7, 0:4] = np.eye(4)
         try:
-            G = np.asarray(ct.lqe(A_d, Gn, C_d, np.diag(W), np.diag(V) * ts)[0])
-            L = np.asarray(ct.dlqe(Phi_d, np.eye(7), C_d, Gn @ np.diag(W) @ Gn.T * ts, np.diag(V))[0])
+            G = np.asarray(_ct().lqe(A_d, Gn, C_d, np.diag(W), np.diag(V) * ts)[0])
+            L = np.asarray(_ct().dlqe(Phi_d, np.eye(7), C_d, Gn @ np.diag(W) @ Gn.T * ts, np.diag(V))[0])
         except Exception as exc:
             raise DesignError(f"Kalman observer design failed for these noise levels ({exc})") from None
     M = np.linalg.solve(Phi_d, L)  # current-estimator gain, L = Phi_d M
@@ -368,7 +378,7 @@ def _place(A: np.ndarray, C: np.ndarray, poles: np.ndarray, which: str) -> np.nd
     try:
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="Convergence was not reached", category=UserWarning)
-            L = np.asarray(ct.place(A.T, C.T, poles)).T
+            L = np.asarray(_ct().place(A.T, C.T, poles)).T
     except Exception as exc:  # scipy's place_poles raises ValueError with the reason
         raise DesignError(f"observer poles: {which} pole placement failed ({exc})") from None
     achieved = np.linalg.eigvals(A - L @ C)

@@ -22,7 +22,6 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
-import scipy.io
 
 from .master import COLUMN, Result
 
@@ -103,6 +102,8 @@ def write_mat(path: Path, result: Result, signals: Sequence[str] | None = None,
     content["units"] = {n: result.units[n] for n in names}
     content["info"] = {"status": result.status, "message": result.message, "t_end": result.t_end,
                        **(info or {})}
+    import scipy.io  # only for MAT files (its import costs a tenth of a second)
+
     with atomic_file(path, "wb") as f:
         scipy.io.savemat(f, content, long_field_names=True, do_compression=True, oned_as="column")
     return Path(path)
