@@ -289,7 +289,6 @@ def lq_lmi(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
     return np.asarray(F.value) @ np.linalg.inv(np.asarray(X.value))
 
 
-@cached
 def lq_servo(model: LinearModel, Q: Any = None, R: Any = None, sample_time: float = DEFAULT_SAMPLE_TIME,
              method: str = "riccati") -> ServoDesign:
     """LQ servo (paper Section 3.1-3.2) for the extended system, continuous and discrete.
@@ -297,6 +296,13 @@ def lq_servo(model: LinearModel, Q: Any = None, R: Any = None, sample_time: floa
     `Q` (8x8 over SERVO_STATES) and `R` (2x2) default to DEFAULT_Q and DEFAULT_R. The discrete
     gain minimises the same weights per sample on `discrete_extended_system`.
     """
+    if method == "riccati":  # an LMI design depends on the solver's version too: not cached
+        return _lq_servo_cached(model, Q, R, sample_time, method)
+    return _lq_servo(model, Q, R, sample_time, method)
+
+
+def _lq_servo(model: LinearModel, Q: Any, R: Any, sample_time: float, method: str) -> ServoDesign:
+    """`lq_servo` itself."""
     if method not in SERVO_METHODS:
         raise DesignError(f"method must be one of {SERVO_METHODS}, got {method!r}")
     ts = check_sample_time(sample_time)
@@ -311,6 +317,9 @@ def lq_servo(model: LinearModel, Q: Any = None, R: Any = None, sample_time: floa
         K=K, K_d=K_d, Q=Qm, R=Rm, method=method, sample_time=ts, A_e=A_e, B_e=B_e,
         Phi_e=Phi_e, Gamma_e=Gamma_e, poles=np.linalg.eigvals(A_e + B_e @ K),
         poles_d=np.linalg.eigvals(Phi_e + Gamma_e @ K_d))
+
+
+_lq_servo_cached = cached(_lq_servo)
 
 
 # --- disturbance observer -------------------------------------------------------------------
