@@ -327,10 +327,10 @@ def _simulate(study: Study, members: list[_Prepared], settings: Settings) -> Non
 
 def _lockstep(study: Study, members: list[_Prepared], settings: Settings) -> None:
     from .master import run_loops
-    from .metrics import compute_metrics
 
     plants: list[Any] = []
     ready: list[_Prepared] = []
+    recorders: list[Any] = []
     try:
         for n, m in enumerate(members):
             s = m.scenario
@@ -346,31 +346,32 @@ def _lockstep(study: Study, members: list[_Prepared], settings: Settings) -> Non
             ready.append(m)
         if not ready:
             return
-        results = run_loops(plants, [m.loop for m in ready], record_every=ready[0].record_every)
+        recorders = [_recorder(study, m, settings) for m in ready]
+        results = run_loops(plants, [m.loop for m in ready], recorders=recorders)
     except BaseException:
         for plant in plants:
             plant.close()
+        for recorder in recorders:
+            getattr(recorder, "abort", lambda: None)()
         raise
     for m, plant, result in zip(ready, plants, results, strict=True):
-        metrics = compute_metrics(result).to_dict()
+        metrics = result.metrics.to_dict()
         m.row.update({"status": result.status, "message": result.message,
                       "metrics": {k: v for k, v in metrics.items() if k not in ("status", "message")}})
         _STATE.give_back(plant, result.status != "error", study.batch.group_size)
-        if settings.trace_dir and study.output.traces:
-            _write_traces(Path(settings.trace_dir), study, m, result)
 
 
-def _write_traces(folder: Path, study: Study, m: _Prepared, result: Any) -> None:
-    from .master import Result
-    from .results_io import write_csv, write_mat
+def _recorder(study: Study, m: _Prepared, settings: Settings) -> Any:
+    """What a run keeps: nothing (its metrics come from the master on the fly), or its traces
+    (every `output.interval`, the output signals) streamed into the trace folder."""
+    from .recording import FileRecorder, SummaryRecorder
 
-    every = max(1, m.scenario.output.every // m.record_every)
-    trace = result if every == 1 else Result(result.data[::every], result.status, result.message)
+    if not (settings.trace_dir and study.output.traces):
+        return SummaryRecorder()
     run_id = m.row["run_id"]
-    if "csv" in study.output.traces:
-        write_csv(folder / f"{run_id}.csv", trace, m.scenario.output.signals)
-    if "mat" in study.output.traces:
-        write_mat(folder / f"{run_id}.mat", trace, m.scenario.output.signals, {"run_id": run_id})
+    return FileRecorder(Path(settings.trace_dir), study.output.traces, m.loop.n_samples,
+                        m.scenario.output.every, m.scenario.output.signals, stem=run_id,
+                        info={"run_id": run_id})
 
 
 # --- backends ---------------------------------------------------------------------------------

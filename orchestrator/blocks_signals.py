@@ -327,7 +327,12 @@ class Gusts(Signal):
     def sample(self, t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=float)
         w = np.full(t.shape, self.mean)
-        for t0, a, d in self._gusts:
+        if not t.size:
+            return w
+        # only the gusts that overlap t (a chunk of a long run meets a few of many)
+        first = bisect.bisect_left(self._starts, float(t[0]) - self._longest)
+        last = bisect.bisect_right(self._starts, float(t[-1]))
+        for t0, a, d in self._gusts[first:last]:
             lo, hi = np.searchsorted(t, [t0, t0 + d], side="left")
             s = t[lo:hi] - t0
             w[lo:hi] += 0.5 * a * (1.0 - np.cos(2.0 * math.pi * s / d))

@@ -39,17 +39,19 @@ def _demo(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     import time
 
-    from .metrics import compute_metrics
     from .results_io import write_scenario_run
     from .scenario import load_scenario, run_scenario
 
     scenario = load_scenario(args.scenario)
     start = time.perf_counter()
-    result = run_scenario(scenario)
+    try:  # the signal files are streamed into the run's folder while it runs
+        result = run_scenario(scenario, Path(args.out) / scenario.name)
+    except OSError as exc:
+        raise Heli3DoFError(f"cannot write the results into {args.out}: {exc}") from None
     wall = time.perf_counter() - start
-    metrics = compute_metrics(result)
+    metrics = result.metrics
     try:
-        folder = write_scenario_run(Path(args.out), scenario, result, metrics, wall)
+        folder = write_scenario_run(Path(args.out), scenario, result, metrics, wall, streamed=True)
     except OSError as exc:
         raise Heli3DoFError(f"cannot write the results into {args.out}: {exc}") from None
     print(summary_text(scenario.name, metrics, wall))

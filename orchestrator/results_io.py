@@ -157,19 +157,30 @@ def write_run(folder: Path, result: Result, formats: Sequence[str], signals: Seq
     return written
 
 
+def scenario_title(scenario: Scenario) -> str:
+    """The title of a scenario's figures and files."""
+    return f"{scenario.name}: {scenario.description}" if scenario.description else scenario.name
+
+
 def write_scenario_run(out: Path, scenario: Scenario, result: Result, metrics: Metrics,
-                       wall_time: float) -> Path:
+                       wall_time: float, streamed: bool = False) -> Path:
     """The files of a scenario's run into `out/<scenario name>/` (as `write_run`), the JSON holding
     the scenario's name, description and file, the metrics and the wall-clock time (s). Files and
-    figure hold every `output.every`-th sample; the metrics are those of the full run. Returns
-    the folder."""
+    figure hold every `output.every`-th sample; the metrics are those of the full run.
+    `streamed`: the signal files are there already (`run_scenario(scenario, folder)`), and
+    `result` holds every `output.every`-th sample. Returns the folder."""
     folder = Path(out) / scenario.name
-    every = scenario.output.every
+    every = 1 if streamed else scenario.output.every
     recorded = result if every == 1 else Result(result.data[::every], result.status, result.message)
     summary = {"scenario": scenario.name, "description": scenario.description,
                "file": str(scenario.file) if scenario.file else None,
                "compensation": scenario.compensation, **metrics.to_dict(), "wall_time": wall_time}
-    write_run(folder, recorded, scenario.output.formats, scenario.output.signals, summary,
-              title=f"{scenario.name}: {scenario.description}" if scenario.description else scenario.name,
+    formats = scenario.output.formats
+    if streamed:
+        formats = tuple(f for f in formats if f not in ("csv", "mat", "parquet"))
+    elif "parquet" in formats:
+        raise ValueError("write_scenario_run: parquet signal files are written while the run goes "
+                         "(run_scenario with a folder)")
+    write_run(folder, recorded, formats, scenario.output.signals, summary, title=scenario_title(scenario),
               scenario_file=scenario.file)
     return folder

@@ -63,7 +63,7 @@ DISTURBANCE_TYPES = ("step", "ramp", "gust", "clay")
 REFERENCE_TYPES = ("constant", "steps", "ramp")
 EXCITATION_INPUTS = ("both", "V_f", "V_b")
 EXCITATION_TYPES = ("step", "steps", "ramp", "chirp", "prbs")
-OUTPUT_FORMATS = ("csv", "mat", "json", "png", "svg")
+OUTPUT_FORMATS = ("csv", "mat", "parquet", "json", "png", "svg")
 DEFAULT_FORMATS = ("csv", "mat", "json", "png")
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
@@ -742,18 +742,33 @@ def build_loop(scenario: Scenario) -> Loop:
         max_rate=scenario.max_rate)
 
 
-def run_scenario(scenario: Scenario) -> Result:
-    """Run the scenario against its plant FMU (started at rest, motors at the plant's hover voltage)."""
+def run_scenario(scenario: Scenario, folder: Path | None = None) -> Result:
+    """Run the scenario against its plant FMU (started at rest, motors at the plant's hover voltage).
+
+    With `folder`, the scenario's signal files (CSV, MAT, Parquet: `output.formats`, `.signals`,
+    `.interval`) are streamed into it while the run goes (`orchestrator.recording`), and the
+    Result keeps only what its figures need (every `output.interval`, none without figures);
+    without, the Result holds every sample. `Result.metrics` are those of every sample."""
     from .plant import FMUPlant, resolve_fmu
 
     loop = build_loop(scenario)
+    recorder = None
+    if folder is not None:
+        from .recording import scenario_recorder
+
+        recorder = scenario_recorder(Path(folder), scenario, loop.n_samples)
     params = scenario.plant.parameters
     hover = [params.u0, params.u0, 0.0, 0.0, 0.0]
     base = scenario.file.parent if scenario.file else None
-    with FMUPlant(resolve_fmu(scenario.plant.fmu, base), params.values,
-                  variable_map=scenario.plant.variables, initial_inputs=hover) as plant:
-        result = run_loop(plant, loop)
-        if plant.skipped_parameters:
-            result.notes.append(f"the plant FMU has no parameter {', '.join(plant.skipped_parameters)}: "
-                                "those values of the parameter set were not applied")
-        return result
+    try:
+        with FMUPlant(resolve_fmu(scenario.plant.fmu, base), params.values,
+                      variable_map=scenario.plant.variables, initial_inputs=hover) as plant:
+            result = run_loop(plant, loop, recorder)
+    except BaseException:
+        if recorder is not None:
+            recorder.abort()
+        raise
+    if plant.skipped_parameters:
+        result.notes.append(f"the plant FMU has no parameter {', '.join(plant.skipped_parameters)}: "
+                            "those values of the parameter set were not applied")
+    return result
