@@ -60,6 +60,7 @@ from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi2 import FMU2Slave
 from fmpy.model_description import ModelDescription
 
+from benchmarks.plain_loop import Controller, fast_loop, user_loop
 from orchestrator.blocks import (
     Compensator,
     Constant,
@@ -70,7 +71,7 @@ from orchestrator.blocks import (
     Sensor,
     step_signal,
 )
-from orchestrator.compiled import CompiledLoop, compile_loop
+from orchestrator.compiled import compile_loop
 from orchestrator.design import Design, design
 from orchestrator.master import COLUMN, PLANT_INPUTS, PLANT_OUTPUTS, SIGNALS, Loop, Result, run_loop
 from orchestrator.params import load_parameter_set
@@ -208,12 +209,12 @@ def compare(reference: Result, data: np.ndarray, columns: Sequence[str], toleran
 
 # --- entry: ours ------------------------------------------------------------------------------
 
-def _ours_once(ctx: Context) -> Sample:
+def _ours_once(ctx: Context, engine: str = "auto") -> Sample:
     loop = paper_loop(ctx.design, ctx.horizon)
     t0 = time.perf_counter()
     plant = FMUPlant(ctx.fmu, ctx.params, initial_inputs=ctx.hover)
     t1 = time.perf_counter()
-    result = run_loop(plant, loop)
+    result = run_loop(plant, loop, engine=engine)
     t2 = time.perf_counter()
     plant.close()
     if result.status != "ok":
@@ -223,10 +224,20 @@ def _ours_once(ctx: Context) -> Sample:
 
 @entry
 def ours(ctx: Context) -> Bench:
-    """run_loop with FMUPlant: the `heli3dof run` path."""
-    return Bench("ours", "run_loop + FMUPlant (the heli3dof run path), every signal of SIGNALS recorded",
-                 "run_loop (setup: FMUPlant construction: model description, instantiate, initialise)",
-                 ctx.steps, once=lambda: _ours_once(ctx))
+    """run_loop with FMUPlant: the loop of `heli3dof run`, in process (the native kernel)."""
+    return Bench("ours", "run_loop, in process: FMUPlant, the native closed-loop kernel, every signal of "
+                 "SIGNALS recorded in memory",
+                 "run_loop, in process (setup: FMUPlant construction: model description, instantiate, "
+                 "initialise)", ctx.steps, once=lambda: _ours_once(ctx))
+
+
+@entry
+def ours_python(ctx: Context) -> Bench:
+    """The master's Python path (the kernel's reference, and the fallback)."""
+    return Bench("ours_python", "run_loop(engine='python'), in process: the Python path the kernel is "
+                 "tested against, every signal recorded", "run_loop, in process (setup as ours)", ctx.steps,
+                 once=lambda: _ours_once(ctx, "python"),
+                 check=lambda r: compare(ctx.reference, r.data, list(SIGNALS), 0.0, "Python path == ours"))
 
 
 # --- entry: the plain fmpy loop ---------------------------------------------------------------
@@ -251,14 +262,15 @@ def plain_matrices(d: Design) -> PlainMatrices:
     return PlainMatrices(W, d.servo.K_d, q, 1.0 / (2.0 * d.model.K_t * d.model.L_a), d.model.u0)
 
 
-def _plain_instantiate(ctx: Context, name: str) -> FMU2Slave:
-    """FMU2Slave as in fmpy's examples: instantiate, start values, hover inputs, initialise."""
+def _plain_instantiate(ctx: Context, name: str, start: dict[str, float] | None = None) -> FMU2Slave:
+    """FMU2Slave as in fmpy's examples: instantiate, start values (the nominal set, then
+    `start`), hover inputs, initialise."""
     fmu = FMU2Slave(guid=ctx.md.guid, unzipDirectory=ctx.unzipdir,
                     modelIdentifier=ctx.md.coSimulation.modelIdentifier, instanceName=name)
     fmu.instantiate()
     fmu.setupExperiment(startTime=0.0)
     types = {v.name: v.type for v in ctx.md.modelVariables}
-    for pname, value in ctx.params.items():
+    for pname, value in {**ctx.params, **(start or {})}.items():
         if types[pname] == "Integer":
             fmu.setInteger([ctx.vr(pname)], [int(value)])
         else:
@@ -321,49 +333,44 @@ def _check_plain(ctx: Context, data: np.ndarray, tolerance: float, what: str) ->
 def plain_fmpy_blocks(ctx: Context) -> Bench:
     """The loop a user writes from fmpy's examples, controller written block by block."""
     return Bench("plain_fmpy_blocks", "FMU2Slave.getReal/setReal/doStep with lists, observer and servo as "
-                 "separate numpy products (the blocks' equations), rows appended to a list",
+                 "separate numpy products (the blocks' equations), each sample a list built by unpacking "
+                 "and appended to a list (the previous benchmark's plain loop)",
                  "the loop and the final np.array (setup: FMU2Slave, instantiate, start values, initialise)",
                  ctx.steps, once=lambda: _plain_once(ctx, "plain", plain_loop, plain_matrices(ctx.design)),
                  check=lambda data: _check_plain(ctx, data, BLOCKS_TOLERANCE,
                                                  "plain fmpy loop (blocks' order of operations) ~ ours"))
 
 
-def plain_loop_composed(fmu: FMU2Slave, c: CompiledLoop, n_steps: int, vr_in: list[int],
-                        vr_out: list[int]) -> np.ndarray:
-    """The same user loop with the controller as one numpy product of the composed matrix F
-    (`orchestrator.compiled`), in the same arithmetic as ours: it must give our numbers."""
-    L, nc = c.layout, c.layout.nc
-    xc, g, V, r, exc = c.x0.copy(), np.zeros(2), np.full(2, c.u0), np.zeros(2), np.zeros(2)
-    FT = c.F.T
-    rows = []
-    for k in range(n_steps + 1):
-        t = k * TS
-        y = fmu.getReal(vr_out)
-        counts = np.floor_divide(np.array(y[:3]) + c.q / 2.0, c.q)
-        w_d = TORQUE if t >= ONSET else 0.0
-        s = np.concatenate([counts, xc, g, [1.0], V, [w_d, 0.0, 0.0], r, exc])  # no voltage excitation
-        out = np.matmul(s, FT)
-        xc, g, cmd = out[:nc], out[nc:nc + 2], out[nc + 2:]
-        V = np.clip(cmd, -c.v_max, c.v_max)
-        comp = c.compensation_gain * xc[6]
-        u = cmd - c.u0 - comp
-        rows.append([t, *y, *(counts * c.q), *r, *xc, *u, comp, *cmd, *V, w_d, 0.0, 0.0, *exc])
-        if k < n_steps:
-            fmu.setReal(vr_in, [V[0], V[1], w_d, 0.0, 0.0])
-            fmu.doStep(t, TS)
-    assert L.width > 0
-    return np.array(rows)
+def plain_controller(ctx: Context) -> Controller:
+    """Our composed controller as the plain loops' arrays (made before, untimed)."""
+    c = compile_loop(paper_loop(ctx.design, ctx.horizon))
+    return Controller(c.F, c.q, c.x0, c.u0, c.v_max, c.compensation_gain, c.layout.nc, ONSET, TORQUE)
+
+
+def _with_ts(loop: Callable[..., np.ndarray]) -> Callable[..., np.ndarray]:
+    """`loop(fmu, controller, steps, vr_in, vr_out)` at Ts."""
+    return lambda fmu, c, n, vr_in, vr_out: loop(fmu, c, n, TS, vr_in, vr_out)
 
 
 @entry
 def plain_fmpy(ctx: Context) -> Bench:
-    """The loop a user writes from fmpy's examples, with our controller as one numpy product."""
-    return Bench("plain_fmpy", "FMU2Slave.getReal/setReal/doStep with lists, the controller (observer, "
-                 "servo, compensation) as one numpy product of the composed matrix, rows appended to a list",
-                 "the loop and the final np.array (setup: FMU2Slave, instantiate, start values, initialise)",
-                 ctx.steps, once=lambda: _plain_once(ctx, "plain-composed", plain_loop_composed,
-                                                     compile_loop(paper_loop(ctx.design, ctx.horizon))),
+    """The loop an fmpy user writes (benchmarks/plain_loop.user_loop), with our controller."""
+    return Bench("plain_fmpy", "the loop as fmpy users write it: FMU2Slave.getReal/setReal/doStep with "
+                 "lists, the controller as one numpy product of the composed matrix, each sample a row of a "
+                 "preallocated numpy record", "the loop (setup: FMU2Slave, instantiate, start values, "
+                 "initialise)", ctx.steps,
+                 once=lambda: _plain_once(ctx, "plain-user", _with_ts(user_loop), plain_controller(ctx)),
                  check=lambda data: _check_plain(ctx, data, PLAIN_TOLERANCE, "plain fmpy loop == ours"))
+
+
+@entry
+def plain_fmpy_fast(ctx: Context) -> Bench:
+    """The fastest loop we wrote with fmpy's public API (benchmarks/plain_loop.fast_loop)."""
+    return Bench("plain_fmpy_fast", "the fastest loop with fmpy's public API: FMU2Slave.fmi2GetReal/"
+                 "fmi2SetReal/fmi2DoStep on ctypes arrays made once, numpy in place, preallocated record",
+                 "the loop (setup as plain_fmpy)", ctx.steps,
+                 once=lambda: _plain_once(ctx, "plain-fast", _with_ts(fast_loop), plain_controller(ctx)),
+                 check=lambda data: _check_plain(ctx, data, PLAIN_TOLERANCE, "fastest fmpy loop == ours"))
 
 
 # --- entry: fmpy's simulate_fmu ---------------------------------------------------------------
@@ -379,7 +386,7 @@ def input_table(result: Result) -> np.ndarray:
 
 def _simulate_once(ctx: Context, table: np.ndarray) -> Sample:
     t0 = time.perf_counter()
-    out = simulate_fmu(ctx.unzipdir, model_description=ctx.md, start_time=0.0, stop_time=ctx.horizon,
+    out = simulate_fmu(str(ctx.fmu), start_time=0.0, stop_time=ctx.horizon,
                        output_interval=TS, start_values=ctx.params, input=table, output=list(PLANT_OUTPUTS))
     t1 = time.perf_counter()
     return Sample(t1 - t0, 0.0, out)
@@ -398,17 +405,22 @@ def simulate(ctx: Context) -> Bench:
     table = input_table(ctx.reference)
     return Bench("simulate_fmu", f"fmpy.simulate_fmu, open loop, input table of our inputs "
                  f"({len(table)} rows), output_interval = 1 ms, the six plant outputs recorded",
-                 "the whole simulate_fmu call on the extracted FMU with the model description given "
-                 "(instantiate, start values, initialise, loop, result array)", ctx.steps,
+                 "the whole simulate_fmu call on the .fmu file (read the model description, extract, "
+                 "instantiate, start values, initialise, loop, result array)", ctx.steps,
                  once=lambda: _simulate_once(ctx, table), check=lambda out: _check_simulate(ctx, out),
                  extra={"input_rows": len(table)})
 
 
 # --- entry: the FMU alone ---------------------------------------------------------------------
 
+#: rad: the FMU alone starts tilted (as scenarios/identify-release.toml), so that its one doStep
+#: integrates a moving trajectory (at exact hover every angle stays 0, where sin and cos are cheap)
+TILT = {"eps0": -0.25, "rho0": 0.2, "lambda0": 0.5}
+
+
 def _alone_once(ctx: Context) -> Sample:
     t0 = time.perf_counter()
-    fmu = _plain_instantiate(ctx, "alone")
+    fmu = _plain_instantiate(ctx, "alone", TILT)
     t1 = time.perf_counter()
     fmu.doStep(0.0, ctx.horizon)
     t2 = time.perf_counter()
@@ -428,10 +440,14 @@ def _internal_steps(ctx: Context) -> int:
 def fmu_alone(ctx: Context) -> Bench:
     """The limit: one doStep over the whole horizon, constant hover inputs."""
     n = _internal_steps(ctx)
-    return Bench("fmu_alone", f"one doStep(0, {ctx.horizon:g} s) at hover: {n} internal RK4 steps in C, "
-                 "no Python between them", "the one doStep call (setup: instantiate, start values, "
-                 "initialise)", n, once=lambda: _alone_once(ctx),
-                 check=lambda y: {"what": "final angles at hover (rad)", "angles": list(y), "passed": None})
+    tilt = ", ".join(f"{k} = {v:g}" for k, v in TILT.items())
+    return Bench("fmu_alone", f"the C limit: one doStep(0, {ctx.horizon:g} s) from a tilted start "
+                 f"({tilt} rad, hover voltages): {n} internal RK4 steps of a moving trajectory in C, no "
+                 "Python between them",
+                 "the one doStep call (setup: instantiate, start values, initialise)", n,
+                 once=lambda: _alone_once(ctx),
+                 check=lambda y: {"what": "final angles from the tilted start (rad)", "angles": list(y),
+                                  "passed": None})
 
 
 # --- entries: C drivers ----------------------------------------------------------------------
@@ -804,18 +820,21 @@ def python_control(ctx: Context) -> Bench:
                  extra={"build_seconds": build, "mixed_timebase": mixed_timebase_message(ctx, ctrl)})
 
 
-# --- entry: 64 runs in lockstep (placeholder) -------------------------------------------------
+# --- entries: runs in lockstep ------------------------------------------------------------------
 
 LOCKSTEP_RUNS = 64
 
 
-def _lockstep_once(ctx: Context, run_loops: Callable[..., list[Result]]) -> Sample:
-    loops = [paper_loop(ctx.design, ctx.horizon) for _ in range(LOCKSTEP_RUNS)]
+def _lockstep_once(ctx: Context, runs: int, summary: bool) -> Sample:
+    from orchestrator.master import run_loops
+    from orchestrator.recording import SummaryRecorder
+
+    loops = [paper_loop(ctx.design, ctx.horizon) for _ in range(runs)]
     t0 = time.perf_counter()
     plants = [FMUPlant(ctx.fmu, ctx.params, initial_inputs=ctx.hover, instance_name=f"plant{i}")
-              for i in range(LOCKSTEP_RUNS)]
+              for i in range(runs)]
     t1 = time.perf_counter()
-    results = run_loops(plants, loops)
+    results = run_loops(plants, loops, recorders=[SummaryRecorder() for _ in loops] if summary else None)
     t2 = time.perf_counter()
     for plant in plants:
         plant.close()
@@ -827,30 +846,74 @@ def _lockstep_once(ctx: Context, run_loops: Callable[..., list[Result]]) -> Samp
 
 def _check_lockstep(ctx: Context, results: list[Result]) -> dict[str, Any]:
     assert ctx.reference is not None
-    out = compare(ctx.reference, results[0].data, list(SIGNALS), None, "lockstep run 0 vs ours")
+    if not len(results[0].data):  # summary only: the metrics
+        same = all(r.metrics == ctx.reference.metrics for r in results)
+        return {"what": "lockstep runs' metrics == ours", "passed": same, "max_abs_diff_angles": None}
+    out = compare(ctx.reference, results[0].data, list(SIGNALS), 0.0, "lockstep run 0 == ours")
     out["runs_equal"] = all(np.array_equal(r.data, results[0].data) for r in results)
+    out["passed"] = bool(out["passed"] and out["runs_equal"])
     return out
+
+
+def _lockstep_bench(ctx: Context, runs: int, summary: bool) -> Bench:
+    kept = ("summary only (no samples kept, metrics on the fly)" if summary
+            else "every signal recorded in memory")
+    name = f"lockstep_{runs}" + ("_summary" if summary else "")
+    return Bench(name, f"{runs} runs of the experiment in one process, stepped in lockstep by run_loops "
+                 f"(native kernel), {kept}; per run-step",
+                 f"run_loops (setup: {runs} FMUPlant constructions)",
+                 runs * ctx.steps, once=lambda: _lockstep_once(ctx, runs, summary),
+                 check=lambda results: _check_lockstep(ctx, results), max_repeats=3)
 
 
 @entry
 def lockstep_64(ctx: Context) -> Bench:
-    """64 runs of the experiment stepped in lockstep by `orchestrator.master.run_loops`.
+    """64 runs in lockstep, every sample recorded (the figure is per run-step)."""
+    return _lockstep_bench(ctx, LOCKSTEP_RUNS, summary=False)
 
-    `steps` is 64 * ctx.steps, so us_per_step is the cost per run-step, the figure the lockstep
-    target compares with the plain loop. Pending while the master has no `run_loops`.
-    """
-    from orchestrator import master
 
-    bench = Bench("lockstep_64", f"{LOCKSTEP_RUNS} runs of the experiment in one process, stepped in "
-                  "lockstep (run_loops), every signal recorded; per run-step",
-                  f"run_loops (setup: {LOCKSTEP_RUNS} FMUPlant constructions)", LOCKSTEP_RUNS * ctx.steps)
-    run_loops = getattr(master, "run_loops", None)
-    if run_loops is None:
-        bench.status, bench.message = "pending", "orchestrator.master.run_loops does not exist yet"
-        return bench
-    bench.once = lambda: _lockstep_once(ctx, run_loops)
-    bench.check = lambda results: _check_lockstep(ctx, results)
-    return bench
+@entry
+def lockstep_64_summary(ctx: Context) -> Bench:
+    """64 runs in lockstep, summary only."""
+    return _lockstep_bench(ctx, LOCKSTEP_RUNS, summary=True)
+
+
+@entry
+def lockstep_256_summary(ctx: Context) -> Bench:
+    """256 runs in lockstep, summary only (256 recorded in memory would be 3.8 GB)."""
+    return _lockstep_bench(ctx, 4 * LOCKSTEP_RUNS, summary=True)
+
+
+# --- whole-process figures (benchmarks/bench_process.py) -----------------------------------------
+
+def process_figures(ctx: Context, quick: bool, log: Callable[[str], None]) -> dict[str, Any]:
+    """Peak memory of long runs, heli3dof run against a plain fmpy script end to end, and the
+    10,000-run summary-only study, each in fresh processes (after the timed entries)."""
+    from benchmarks import bench_process as bp
+
+    work = ctx.workdir / "process"
+    work.mkdir(exist_ok=True)
+    out: dict[str, Any] = {}
+    long_runs = ((60.0, "run_60s"), (120.0 if quick else 3600.0, "run_long"),
+                 (120.0 if quick else 86400.0, "run_24h"))
+    for stop, key in long_runs:
+        try:
+            out[key] = bp.peak_of_run(work, key.replace("_", "-"), stop)
+            log(f"{key}: {stop:g} s, peak RSS {out[key]['peak_rss_mb']:.0f} MB, {out[key]['wall_s']:.1f} s")
+        except Exception as exc:
+            out[key] = {"error": f"{type(exc).__name__}: {exc}"}
+    try:
+        out["whole_process"] = bp.whole_process(work, ctx.horizon, ctx.fmu, plain_controller(ctx), ctx.params,
+                                                1 if quick else 3)
+        log(f"whole process: {out['whole_process']['median_s']}")
+    except Exception as exc:
+        out["whole_process"] = {"error": f"{type(exc).__name__}: {exc}"}
+    try:
+        out["batch_10000"] = bp.batch_pss(work, 200 if quick else 10000)
+        log(f"batch: {out['batch_10000'].get('sampled_sum_peak_mb')}")
+    except Exception as exc:
+        out["batch_10000"] = {"error": f"{type(exc).__name__}: {exc}"}
+    return out
 
 
 # --- figures, targets, reports ----------------------------------------------------------------
@@ -872,7 +935,19 @@ def summarise(bench: Bench) -> dict[str, Any]:
                    steps_per_s=bench.steps / med)
     last = bench.samples[-1].result if bench.samples else None
     fig["check"] = bench.check(last) if bench.check and last is not None else None
+    fig["mb_kept_per_run"] = kept_mb(last)
     return fig
+
+
+def kept_mb(result: Any) -> float | None:
+    """MB of samples a run keeps when it ends (its recorded arrays), per run."""
+    if isinstance(result, list) and result and isinstance(result[0], Result):
+        return sum(r.data.nbytes for r in result) / len(result) / 2**20
+    if isinstance(result, Result):
+        return result.data.nbytes / 2**20
+    if isinstance(result, np.ndarray) and result.size > 100:
+        return result.nbytes / 2**20
+    return None
 
 
 @dataclass(frozen=True)
@@ -889,29 +964,63 @@ class Target:
 
 
 TARGETS = (
-    Target("ours_vs_plain_fmpy", "ours at least 4x faster per step than the plain fmpy loop",
-           "plain_fmpy", "ours", "us_per_step", ">=", 4.0),
+    Target("ours_vs_plain_fmpy", "run_loop in process at least 15x the plain fmpy loop's step rate",
+           "plain_fmpy", "ours", "us_per_step", ">=", 15.0),
+    Target("ours_vs_fmu_alone", "run_loop in process within 5x of the C limit (one doStep over the horizon "
+           "on a moving trajectory; cost per step, ours / limit)",
+           "ours", "fmu_alone", "us_per_step", "<=", 5.0),
+    Target("lockstep_vs_plain_fmpy", "64 runs in lockstep, every sample recorded, at least 40x the plain "
+           "loop's per-run-step rate", "plain_fmpy", "lockstep_64", "us_per_step", ">=", 40.0),
+    Target("lockstep_256_vs_64", "256 runs in lockstep no slower per run-step than 64 (both summary only; "
+           "256 / 64)", "lockstep_256_summary", "lockstep_64_summary", "us_per_step", "<=", 1.0),
     Target("ours_vs_simulate_fmu", "ours at least 2x the steps/s of fmpy's simulate_fmu (both with setup)",
            "simulate_fmu", "ours", "us_per_step_with_setup", ">=", 2.0),
-    Target("ours_vs_fmu_alone", "ours within 30x of the FMU alone on the same trajectory (C replay of our "
-           "inputs: setReal + doStep per step, no Python; cost per step, ours / limit)",
-           "ours", "c_replay", "us_per_step", "<=", 30.0),
-    Target("lockstep_vs_plain_fmpy", "64 runs in lockstep at least 10x the plain loop's per-run-step rate",
-           "plain_fmpy", "lockstep_64", "us_per_step", ">=", 10.0),
+    Target("run_24h_peak_rss", "24 h simulated at Ts = 1 ms, CSV every 10 ms: peak RSS of the whole "
+           "heli3dof run process, MB", "run_24h.peak_rss_mb", "", "", "<=", 250.0),
+    Target("long_run_peak_growth", "peak RSS of a 3600 s run minus that of a 60 s run, MB",
+           "run_long_minus_60s_mb", "", "", "<=", 20.0),
+    Target("whole_process_vs_plain_script", "heli3dof run of the experiment, CSV only, whole process, over a "
+           "plain fmpy script doing the same end to end (wall time)",
+           "whole_process_ratio", "", "", "<=", 0.5),
+    Target("batch_10000_pss", "10,000-run summary-only study, 2 workers: peak PSS of main process + workers, "
+           "MB", "batch_10000.pss_mb", "", "", "<=", 300.0),
 )
 
 #: Further ratios, reported without a target: (key, numerator, denominator, field).
 RATIOS = (
     ("plain_fmpy_over_ours", "plain_fmpy", "ours", "us_per_step"),
+    ("plain_fmpy_fast_over_ours", "plain_fmpy_fast", "ours", "us_per_step"),
+    ("plain_fmpy_blocks_over_ours", "plain_fmpy_blocks", "ours", "us_per_step"),
+    ("plain_fmpy_over_plain_fmpy_fast", "plain_fmpy", "plain_fmpy_fast", "us_per_step"),
+    ("ours_python_over_ours", "ours_python", "ours", "us_per_step"),
     ("simulate_fmu_over_ours_loop_only", "simulate_fmu", "ours", "us_per_step"),
     ("ours_over_fmu_alone", "ours", "fmu_alone", "us_per_step"),
     ("ours_over_c_driver", "ours", "c_driver", "us_per_step"),
     ("ours_over_c_replay", "ours", "c_replay", "us_per_step"),
     ("c_replay_over_fmu_alone", "c_replay", "fmu_alone", "us_per_step"),
-    ("c_driver_over_fmu_alone", "c_driver", "fmu_alone", "us_per_step"),
-    ("plain_fmpy_over_simulate_fmu", "plain_fmpy", "simulate_fmu", "us_per_step"),
+    ("plain_fmpy_over_lockstep_64", "plain_fmpy", "lockstep_64", "us_per_step"),
+    ("plain_fmpy_over_lockstep_64_summary", "plain_fmpy", "lockstep_64_summary", "us_per_step"),
+    ("plain_fmpy_over_lockstep_256_summary", "plain_fmpy", "lockstep_256_summary", "us_per_step"),
     ("python_control_over_ours", "python_control", "ours", "us_per_step"),
 )
+
+
+def process_values(process: dict[str, Any]) -> dict[str, float | None]:
+    """The whole-process figures the targets read, flat (None when missing)."""
+    def get(key: str, field: str) -> float | None:
+        value = process.get(key, {}).get(field)
+        return None if value is None else float(value)
+
+    long, short = get("run_long", "peak_rss_mb"), get("run_60s", "peak_rss_mb")
+    whole = process.get("whole_process", {}).get("median_s", {})
+    sampled = process.get("batch_10000", {}).get("sampled_sum_peak_mb") or {}
+    return {
+        "run_24h.peak_rss_mb": get("run_24h", "peak_rss_mb"),
+        "run_long_minus_60s_mb": None if long is None or short is None else long - short,
+        "whole_process_ratio": (whole["heli3dof_run"] / whole["plain_fmpy_script"]
+                                if {"heli3dof_run", "plain_fmpy_script"} <= set(whole) else None),
+        "batch_10000.pss_mb": sampled.get("pss_sum_mb"),
+    }
 
 
 def ratio(figures: dict[str, dict[str, Any]], num: str, den: str, key: str) -> float | None:
@@ -921,16 +1030,20 @@ def ratio(figures: dict[str, dict[str, Any]], num: str, den: str, key: str) -> f
     return None if a is None or b is None or b == 0 else a / b
 
 
-def evaluate(target: Target, figures: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """A target's ratio and verdict: met, MISSED or pending (a figure is missing)."""
-    value = ratio(figures, target.num, target.den, target.field)
+def evaluate(target: Target, figures: dict[str, dict[str, Any]],
+             values: dict[str, float | None] | None = None) -> dict[str, Any]:
+    """A target's ratio (or value, when it has no denominator) and verdict: met, MISSED or
+    pending (a figure is missing)."""
+    value = (values or {}).get(target.num) if not target.den else ratio(figures, target.num, target.den,
+                                                                         target.field)
     met = None
     if value is not None:
         met = value >= target.threshold if target.op == ">=" else value <= target.threshold
     verdict = "pending" if met is None else "met" if met else "MISSED"
     return {"key": target.key, "text": target.text, "ratio": value,
             "target": f"{target.op} {target.threshold:g}",
-            "numerator": f"{target.num}.{target.field}", "denominator": f"{target.den}.{target.field}",
+            "numerator": f"{target.num}.{target.field}" if target.den else target.num,
+            "denominator": f"{target.den}.{target.field}" if target.den else None,
             "met": met, "verdict": verdict}
 
 
@@ -1014,16 +1127,22 @@ def markdown(results: dict[str, Any]) -> str:
         f"Machine: {m['cpu_model']}, {m['cpus_usable']} usable CPUs, {m['platform']}; Python {m['python']}, "
         f"numpy {m['numpy']}, fmpy {m['fmpy']}, python-control {m['control']}; load average at start "
         f"{', '.join(f'{x:.2f}' for x in m['load_average'] or [])}.", "",
-        "| entry | µs per step | steps/s | µs per step with setup | what is timed |",
-        "| --- | ---: | ---: | ---: | --- |",
+        "| entry | µs per step | steps/s | µs per step with setup | MB kept per run | what runs | "
+        "what is timed |",
+        "| --- | ---: | ---: | ---: | ---: | --- | --- |",
     ]
     for name, f in figures.items():
         timed = f["timed"] if f["status"] == "ok" else f"{f['status']}: {f['message']}"
         lines.append(f"| {name} | {_fmt(f['us_per_step'], '.3f')} | {_fmt(f['steps_per_s'], ',.0f')} | "
-                     f"{_fmt(f['us_per_step_with_setup'], '.3f')} | {timed} |")
+                     f"{_fmt(f['us_per_step_with_setup'], '.3f')} | "
+                     f"{_fmt(f.get('mb_kept_per_run'), '.1f')} | "
+                     f"{f['description']} | {timed} |")
+    lines += process_markdown(results.get("process", {}))
     lines += ["", "| target | ratio | wanted | verdict |", "| --- | ---: | ---: | --- |"]
     for t in results["targets"]:
         lines.append(f"| {t['text']} | {_fmt(t['ratio'], '.2f')} | {t['target']} | {t['verdict']} |")
+    lines += ["", "Load caveat: the machine is shared; every ratio above is of figures measured side by side "
+              "in this run (repetitions interleaved), absolute figures move with the load average."]
     lines += ["", "| trajectory check | max abs difference of the angles (rad) | tolerance | verdict |",
               "| --- | ---: | ---: | --- |"]
     for c in results["checks"]:
@@ -1038,6 +1157,44 @@ def markdown(results: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def process_markdown(p: dict[str, Any]) -> list[str]:
+    """The whole-process figures as tables."""
+    if not p:
+        return []
+    lines = ["", "Whole process, each in a fresh Python process (`benchmarks/bench_process.py`):", "",
+             "| `heli3dof run`, CSV of 6 signals every 10 ms, streamed | simulated s | steps | peak RSS MB | "
+             "wall s | CSV rows | CSV MB |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for key in ("run_60s", "run_long", "run_24h"):
+        r = p.get(key, {})
+        if "error" in r or not r:
+            lines.append(f"| {key} | {r.get('error', 'not run')} | | | | | |")
+            continue
+        lines.append(f"| {key} | {r['stop_time_s']:g} | {r['steps']:,} | {r['peak_rss_mb']:.1f} | "
+                     f"{r['wall_s']:.1f} | {r['csv_rows']:,} | {r['csv_mb']:.1f} |")
+    w = p.get("whole_process", {})
+    if "median_s" in w:
+        med = w["median_s"]
+        lines += ["", f"End to end, {w['horizon_s']:g} s experiment, CSV of every sample (median of "
+                  f"{w['repeats']}, wall time from process start to exit): `heli3dof run` "
+                  f"{med['heli3dof_run']:.2f} s, plain fmpy script {med['plain_fmpy_script']:.2f} s "
+                  f"(ratio {med['heli3dof_run'] / med['plain_fmpy_script']:.2f}); max |diff| of the "
+                  f"angles in the two CSVs {w['max_abs_diff_angles']:.3g} rad."]
+    elif w:
+        lines += ["", f"End to end: {w.get('error')}"]
+    b = p.get("batch_10000", {})
+    if "runs" in b:
+        sampled = b.get("sampled_sum_peak_mb") or {}
+        lines += ["", f"Summary-only study of {b['runs']:,} runs of {b['stop_time_s']:g} s, {b['workers']} "
+                  f"workers: main peak {b['main_peak_mb']:.0f} MB "
+                  f"(after imports {b['main_after_imports_mb']:.0f}), "
+                  f"worker peaks {', '.join(f'{x:.0f}' for x in b['workers_peak_mb'])} MB; sampled peak sums "
+                  f"RSS {sampled.get('rss_sum_mb', float('nan')):.0f} MB, PSS "
+                  f"{sampled.get('pss_sum_mb', float('nan')):.0f} MB; {b['runs_per_s']:.0f} runs/s."]
+    elif b:
+        lines += ["", f"Batch: {b.get('error')}"]
+    return lines
+
+
 def write_atomic(path: Path, text: str) -> None:
     """Write `text` to `path` through a temporary file in the same folder."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -1050,7 +1207,7 @@ def write_atomic(path: Path, text: str) -> None:
 # --- the run ----------------------------------------------------------------------------------
 
 def run_benchmarks(horizon: float, repeats: int, mode: str = "full",
-                   log: Callable[[str], None] = print) -> dict[str, Any]:
+                   log: Callable[[str], None] = print, process: bool = True) -> dict[str, Any]:
     """Every entry, repetitions interleaved; the results as a JSON-ready dict."""
     machine = machine_info()
     with tempfile.TemporaryDirectory(prefix="heli3dof-bench-") as tmp:
@@ -1065,10 +1222,14 @@ def run_benchmarks(horizon: float, repeats: int, mode: str = "full",
                         done.append(f"{bench.name} {bench.samples[-1].seconds:.3f} s")
             log(f"repetition {rep + 1}/{repeats}: " + ", ".join(done))
         figures = {b.name: summarise(b) for b in benches}
-    targets = [evaluate(t, figures) for t in TARGETS]
+        benches.clear()  # the lockstep results (about 1 GB) before the fresh processes
+        proc = process_figures(ctx, mode == "quick", log) if process else {}
+    values = process_values(proc)
+    targets = [evaluate(t, figures, values) for t in TARGETS]
     return {"schema": 1, "mode": mode,
             "horizon_s": horizon, "sample_time_s": TS, "steps": ctx.steps, "repetitions": repeats,
-            "machine": machine, "figures": figures, "targets": targets,
+            "machine": machine, "figures": figures, "process": proc, "process_values": values,
+            "targets": targets,
             "ratios": {k: ratio(figures, n, d, f) for k, n, d, f in RATIOS},
             "checks": checks_summary(figures)}
 
@@ -1101,6 +1262,8 @@ def parser() -> argparse.ArgumentParser:
                    help="JSON file (default benchmarks/results.json); the markdown tables go beside it (.md)")
     p.add_argument("--repeats", type=int, default=None, help="repetitions (default 5, --quick 1)")
     p.add_argument("--horizon", type=float, default=None, help="seconds simulated (default 60, --quick 5)")
+    p.add_argument("--no-process", action="store_true",
+                   help="skip the whole-process figures (long runs' memory, end to end, the batch)")
     return p
 
 
@@ -1110,7 +1273,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     repeats = args.repeats or (1 if args.quick else FULL_REPEATS)
     out: Path = args.out or HERE / ("results-quick.json" if args.quick else "results.json")
     t0 = time.perf_counter()
-    results = run_benchmarks(horizon, repeats, "quick" if args.quick else "full")
+    results = run_benchmarks(horizon, repeats, "quick" if args.quick else "full", process=not args.no_process)
     results["wall_seconds"] = time.perf_counter() - t0
     print("\n".join(report_lines(results["figures"], results["targets"], results["checks"])))
     write_atomic(out, json.dumps(results, indent=2) + "\n")

@@ -347,7 +347,8 @@ def _lockstep(study: Study, members: list[_Prepared], settings: Settings) -> Non
         if not ready:
             return
         recorders = [_recorder(study, m, settings) for m in ready]
-        results = run_loops(plants, [m.loop for m in ready], recorders=recorders)
+        results = run_loops(plants, [m.loop for m in ready], record_every=ready[0].record_every,
+                            recorders=recorders)
     except BaseException:
         for plant in plants:
             plant.close()
@@ -362,8 +363,9 @@ def _lockstep(study: Study, members: list[_Prepared], settings: Settings) -> Non
 
 
 def _recorder(study: Study, m: _Prepared, settings: Settings) -> Any:
-    """What a run keeps: nothing (its metrics come from the master on the fly), or its traces
-    (every `output.interval`, the output signals) streamed into the trace folder."""
+    """What a run keeps: nothing (its metrics come from the master on the fly, from one sample
+    per `record_interval`), or its traces (every `output.interval`, the output signals)
+    streamed into the trace folder."""
     from .recording import FileRecorder, SummaryRecorder
 
     if not (settings.trace_dir and study.output.traces):

@@ -166,12 +166,15 @@ class Recorder(Protocol):
     of a run, in order, in chunks; the recorder keeps what it wants (in memory, on disk)."""
 
     def add(self, start: int, rows: np.ndarray) -> None:
-        """Samples `start, start + 1, ...` as rows of the columns of SIGNALS (a reused buffer)."""
+        """Samples `start, start + 1, ...` as rows of the columns of SIGNALS (a reused buffer:
+        copy what is kept)."""
         ...
 
     def finish(self, status: str, message: str) -> Result:
         """The run has ended (status, message of Result): the Result, with what was kept."""
         ...
+
+    # A recorder may say `wants_samples = False` (it keeps none): the master then skips them.
 
 
 class MemoryRecorder:
@@ -179,26 +182,29 @@ class MemoryRecorder:
 
     def __init__(self, n: int, every: int = 1) -> None:
         self.n, self.every = n, max(1, int(every))
-        self.chunks: list[np.ndarray] = []
+        self.data: np.ndarray | None = None  # allocated at the first sample: every row kept
+        self.count = 0
 
     def add(self, start: int, rows: np.ndarray) -> None:
-        if self.every == 1:
-            self.chunks.append(rows.copy())
-            return
-        index = np.arange(start, start + len(rows))
-        keep = (index % self.every == 0) | (index == self.n - 1)
-        self.chunks.append(rows[keep])
+        if self.data is None:
+            kept = (self.n - 1) // self.every + 1 + (1 if (self.n - 1) % self.every else 0)
+            self.data = np.empty((kept, len(SIGNALS)))
+        if self.every > 1:
+            index = np.arange(start, start + len(rows))
+            rows = rows[(index % self.every == 0) | (index == self.n - 1)]
+        self.data[self.count:self.count + len(rows)] = rows
+        self.count += len(rows)
 
     def finish(self, status: str, message: str) -> Result:
-        data = np.concatenate(self.chunks) if self.chunks else np.zeros((0, len(SIGNALS)))
-        self.chunks = []
+        data = np.zeros((0, len(SIGNALS))) if self.data is None else self.data[:self.count]
+        self.data = None
         return Result(data, status, message)
 
 
 #: Engines of `run_loops`: "auto" (the native kernel when it can run the loops, else Python),
 #: "native" (the kernel, or ValueError saying why not), "python" (the reference).
 ENGINES = ("auto", "native", "python")
-CHUNK_BYTES = 16 << 20           # working rows per chunk, all runs together
+CHUNK_BYTES = 32 << 20           # working rows per chunk, all runs together
 CHUNK_MIN, CHUNK_MAX = 1024, 16384
 NOISE_BLOCK = 4096               # noise samples drawn at a time (the sensor's stream)
 
@@ -215,7 +221,8 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
     their controllers (observer on or off, quantisation, noise).
 
     Samples go in chunks to the `recorders` (default: in memory, every `record_every`-th sample
-    and the last) and to the metrics, computed on the fly from every sample (`Result.metrics`).
+    and the last) and to the metrics, computed on the fly (`Result.metrics`) from the samples
+    `record_every` keeps (every sample by default).
     A run ends at its first sample out of range (`diverged`) or after a step the plant refused
     (`error`); the others go on. `engine`: see ENGINES; both give the same numbers bitwise.
     """
@@ -238,25 +245,38 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
     if engine == "native" and not use_native:
         raise ValueError(f"run_loops: the native kernel cannot run these loops: {why}")
     step = _native_engine(state) if use_native else _python_engine(state)
-    metrics = [OnlineMetrics(n, Ts) for _ in loops]
+    metrics = [OnlineMetrics(n, Ts, record_every) for _ in loops]
     exo_source = _Exogenous(loops)
     noise = _Noise(compiled, state.q)
     chunk = int(min(CHUNK_MAX, max(CHUNK_MIN, CHUNK_BYTES // (8 * L.width * max(R, 1)))))
     chunk = min(chunk, n)
     rows = np.zeros((R, chunk, L.width))
+    signals = np.empty((chunk, len(SIGNALS)))  # one run's chunk as SIGNALS, reused
     exo = np.zeros((chunk, R, 7))
     ended = state.ended
+    observer, zeros = compiled[0].observer if R else False, np.zeros(chunk)
+    wants = [getattr(r, "wants_samples", True) for r in recorders]
+    index = np.arange(n if record_every > 1 else 0)
+    every_kept = (index % max(1, record_every) == 0) | (index == n - 1)
     for k0 in range(0, n, chunk):
         count = min(chunk, n - k0)
         exo_source.fill(exo, k0, count, Ts)
         offset, stride = noise.offsets(count)
         done = step(k0, count, exo, offset, stride, rows)
+        times = np.arange(k0, k0 + count) * Ts
         for i in range(R):
             m = min(int(ended[i]), k0 + done) - k0
             if m > 0:
-                sig = _signals(rows[i, :m], np.arange(k0, k0 + m) * Ts, compiled[i])
-                metrics[i].add(sig)
-                recorders[i].add(k0, sig)
+                w, t = rows[i, :m], times[:m]
+                if record_every > 1:  # the metrics of the samples kept (the batch's record_interval)
+                    keep = every_kept[k0:k0 + m]
+                    w, t = w[keep], t[keep]
+                metrics[i].add_parts(t, w[:, L.r] - w[:, L.y], w[:, L.dist:L.dist + 3],
+                                     w[:, L.xc + 6] if observer else zeros[:len(t)], w[:, L.cmd:L.cmd + 2],
+                                     w[:, L.V:L.V + 2])
+                w = rows[i, :m]
+                if wants[i]:
+                    recorders[i].add(k0, _signals(w, times[:m], compiled[i], signals[:m]))
         if (ended < n).all():
             break
 
@@ -494,14 +514,16 @@ def _failure_text(stepper: Any, i: int) -> str:
     return stepper.failures[i] if isinstance(stepper, _PythonStepper) else ""
 
 
-def _signals(rows: np.ndarray, times: np.ndarray, c: CompiledLoop) -> np.ndarray:
-    """The recorded working rows as the columns of SIGNALS (one gather, then the derived ones)."""
+def _signals(rows: np.ndarray, times: np.ndarray, c: CompiledLoop,
+             out: np.ndarray | None = None) -> np.ndarray:
+    """The recorded working rows as the columns of SIGNALS (one gather, then the derived ones),
+    into `out` (len(rows) x len(SIGNALS)) when given."""
     L = c.layout
     est = list(range(L.xc, L.xc + 7)) if c.observer else [L.one] * 7
     source = ([L.one, *range(L.y, L.y + 6), *range(L.counts, L.counts + 3), L.r, L.r + 1, *est,
                L.cmd, L.cmd + 1, L.one, L.cmd, L.cmd + 1, L.V, L.V + 1, L.dist, L.dist + 1, L.dist + 2,
                L.exc, L.exc + 1])
-    out = rows[:, source]
+    out = rows[:, source] if out is None else np.take(rows, source, axis=1, out=out)
     out[:, COLUMN["time"]] = times
     meas = slice(COLUMN["elevation_meas"], COLUMN["elevation_meas"] + 3)
     out[:, meas] *= c.q

@@ -20,6 +20,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -115,8 +116,8 @@ class OnlineMetrics:
     SETTLING_BAND) are kept: a handful.
     """
 
-    def __init__(self, n: int, sample_time: float) -> None:
-        self.n, self.ts = n, sample_time
+    def __init__(self, n: int, sample_time: float, every: int = 1) -> None:
+        self.n, self.ts, self.every = n, sample_time, max(1, int(every))
         self.count = 0
         self.onset_index: int | None = None
         self.whole, self.since_onset = _Deviation(), _Deviation()
@@ -126,35 +127,46 @@ class OnlineMetrics:
         self.peak_voltage = -math.inf
 
     def add(self, rows: np.ndarray) -> None:
-        """The next samples (in order)."""
-        m = len(rows)
+        """The next samples (in order), rows of the columns of SIGNALS."""
+        c = COLUMN
+        self.add_parts(rows[:, c["time"]], rows[:, c["elevation_ref"]] - rows[:, c["elevation"]],
+                       rows[:, c["w_d"]:c["w_t"] + 1], rows[:, c["w_d_est"]],
+                       rows[:, c["V_f_cmd"]:c["V_b_cmd"] + 1], rows[:, c["V_f"]:c["V_b"] + 1])
+
+    def add_parts(self, t: np.ndarray, error: np.ndarray, torques: np.ndarray, w_d_est: np.ndarray,
+                  commands: np.ndarray, voltages: np.ndarray) -> None:
+        """The next samples (in order) as the signals the metrics read: time (s), elevation_ref -
+        elevation (rad), the applied torques (m x 3, N m), w_d_est (N m), the commanded and the
+        applied voltages (m x 2 each, V)."""
+        m = len(t)
         if m == 0:
             return
         start = self.count
-        t = rows[:, COLUMN["time"]]
         if start == 0:
             self.t_first = float(t[0])
         if start <= 1 < start + m:
             self.t_second = float(t[1 - start])
         self.t_last = float(t[-1])
-        error = rows[:, COLUMN["elevation_ref"]] - rows[:, COLUMN["elevation"]]
-        self.whole.add(start, t, error)
         if self.onset_index is None:
-            torques = rows[:, COLUMN["w_d"]:COLUMN["w_t"] + 1]
             active = np.nonzero(np.any(torques != 0.0, axis=1))[0]
+            # until the onset is known, the figures from t = 0 (needed only if it never comes)
+            self.whole.add(start, t, error)
             if active.size:
                 self.onset_index = start + int(active[0])
         if self.onset_index is not None:
             j = max(0, self.onset_index - start)
             self.since_onset.add(start + j, t[j:], error[j:])
-        tail = np.column_stack([t, rows[:, COLUMN["w_d_est"]], rows[:, COLUMN["w_d"]]])
+        tail = np.column_stack([t, w_d_est, torques[:, 0]])
         self.tail = np.concatenate([self.tail, tail])
         self.tail = self.tail[self.tail[:, 0] >= self.t_last - FINAL_WINDOW]
-        self.clamped += int(np.count_nonzero((rows[:, COLUMN["V_f_cmd"]] != rows[:, COLUMN["V_f"]])
-                                             | (rows[:, COLUMN["V_b_cmd"]] != rows[:, COLUMN["V_b"]])))
-        self.peak_voltage = max(self.peak_voltage, float(np.abs(rows[:, COLUMN["V_f"]]).max()),
-                                float(np.abs(rows[:, COLUMN["V_b"]]).max()))
+        self.clamped += int(np.count_nonzero((commands != voltages).any(axis=1)))
+        self.peak_voltage = max(self.peak_voltage, float(np.abs(voltages).max()))
         self.count += m
+
+    def _time(self, j: int) -> float:
+        """Time of the j-th sample added (s): sample j * every of the run, the last one n - 1;
+        the time column's value."""
+        return min(j * self.every, self.n - 1) * self.ts
 
     def finish(self, status: str, message: str) -> Metrics:
         """The metrics of the samples added (those of `compute_metrics` on them as one Result)."""
@@ -164,7 +176,7 @@ class OnlineMetrics:
         if self.onset_index is None:
             t0, dev = 0.0, self.whole
         else:
-            t0, dev = self.onset_index * self.ts, self.since_onset  # the time column's value
+            t0, dev = self._time(self.onset_index), self.since_onset
         peak = dev.peak
         band = max(SETTLING_FRACTION * peak, SETTLING_BAND)
         last = self.tail[:, 0] >= self.t_last - FINAL_WINDOW
@@ -172,7 +184,7 @@ class OnlineMetrics:
         return Metrics(
             status=status, message=message, t_end=self.t_last, onset=t0, peak_elevation_deviation=peak,
             peak_time=dev.peak_time, elevation_dip=max(0.0, dev.max_error), settling_band=band,
-            settling_time=dev.settling_time(band, t0, self.count, self.ts),
+            settling_time=dev.settling_time(band, t0, self.count, self._time),
             final_w_d_est=float(self.tail[last, 1].mean()), final_w_d=float(self.tail[last, 2].mean()),
             peak_voltage=self.peak_voltage, time_saturated=float(self.clamped) * dt)
 
@@ -182,7 +194,9 @@ class _Deviation:
 
     def __init__(self) -> None:
         self.peak, self.peak_time, self.max_error = -math.inf, math.nan, -math.inf
-        self.records: list[tuple[float, int]] = []  # (|error|, sample): decreasing |error|, later samples
+        # per chunk, the samples whose |error| is above every later one and above the smallest
+        # band the run can still get (the settling band only grows with the peak): (|error|, sample)
+        self.records: list[tuple[np.ndarray, np.ndarray]] = []
 
     def add(self, start: int, t: np.ndarray, error: np.ndarray) -> None:
         if not len(error):
@@ -192,21 +206,22 @@ class _Deviation:
         if size[i] > self.peak:  # strictly: the first sample of the largest deviation, as argmax
             self.peak, self.peak_time = float(size[i]), float(t[i])
         self.max_error = max(self.max_error, float(error.max()))
-        # samples larger than every later one in this chunk, above the smallest band
-        later = np.maximum.accumulate(size[::-1])[::-1]
-        later = np.r_[later[1:], -math.inf]
-        mark = np.nonzero((size > later) & (size > SETTLING_BAND))[0]
-        top = float(size.max())
-        while self.records and self.records[-1][0] <= top:
-            self.records.pop()
-        self.records += [(float(size[j]), start + int(j)) for j in mark.tolist()]
+        floor = max(SETTLING_FRACTION * self.peak, SETTLING_BAND)
+        later = np.maximum.accumulate(size[::-1])[::-1]  # max of |error| from each sample on
+        record = size > floor
+        record[:-1] &= size[:-1] > later[1:]
+        mark = np.flatnonzero(record)
+        cut = max(float(size[i]), floor)  # what earlier samples must exceed to stay records
+        self.records = [(v[keep], k[keep]) for v, k in self.records if (keep := v > cut).any()]
+        if mark.size:
+            self.records.append((size[mark], start + mark))
 
-    def settling_time(self, band: float, start: float, n: int, ts: float) -> float | None:
+    def settling_time(self, band: float, start: float, n: int, time: Callable[[int], float]) -> float | None:
         """`settling_time` of these samples: from the last one outside the band."""
-        outside = [k for size, k in self.records if size > band]
+        outside = [int(k[v > band][-1]) for v, k in self.records if (v > band).any()]
         if not outside:
             return 0.0
         last = outside[-1]
         if last == n - 1:
             return None
-        return max(0.0, (last + 1) * ts - start)
+        return max(0.0, time(last + 1) - start)

@@ -36,6 +36,8 @@ STREAM_FORMATS = ("csv", "mat", "parquet")
 class SummaryRecorder:
     """Keeps no samples: the Result has no rows (its metrics come from the master)."""
 
+    wants_samples = False  # the master need not make them
+
     def add(self, start: int, rows: np.ndarray) -> None:
         pass
 

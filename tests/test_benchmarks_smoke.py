@@ -11,10 +11,13 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-FIGURES = ("ours", "plain_fmpy", "simulate_fmu", "fmu_alone", "c_driver", "c_replay", "python_control",
-           "lockstep_64")
-OPTIONAL = ("c_driver", "c_replay", "lockstep_64")  # need a C compiler or the lockstep master
-TARGETS = ("ours_vs_plain_fmpy", "ours_vs_simulate_fmu", "ours_vs_fmu_alone", "lockstep_vs_plain_fmpy")
+FIGURES = ("ours", "ours_python", "plain_fmpy", "plain_fmpy_fast", "plain_fmpy_blocks", "simulate_fmu",
+           "fmu_alone", "c_driver", "c_replay", "python_control", "lockstep_64", "lockstep_64_summary",
+           "lockstep_256_summary")
+OPTIONAL = ("c_driver", "c_replay")  # need a C compiler
+TARGETS = ("ours_vs_plain_fmpy", "ours_vs_fmu_alone", "lockstep_vs_plain_fmpy", "lockstep_256_vs_64",
+           "ours_vs_simulate_fmu", "run_24h_peak_rss", "long_run_peak_growth",
+           "whole_process_vs_plain_script", "batch_10000_pss")
 
 
 @pytest.fixture(scope="module")
@@ -48,12 +51,24 @@ def test_json_has_every_figure(quick: tuple[subprocess.CompletedProcess[str], Pa
         else:  # only the optional entries may be missing, and then they say why
             assert name in OPTIONAL and fig["status"] in ("skipped", "pending"), name
             assert fig["message"], name
-    for name in ("ours", "plain_fmpy", "simulate_fmu", "fmu_alone", "python_control"):
+    for name in ("ours", "ours_python", "plain_fmpy", "plain_fmpy_fast", "simulate_fmu", "fmu_alone",
+                 "python_control", "lockstep_64", "lockstep_64_summary", "lockstep_256_summary"):
         assert figures[name]["status"] == "ok", (name, figures[name]["message"])
     assert {t["key"] for t in results["targets"]} == set(TARGETS)
     for t in results["targets"]:
         assert t["verdict"] in ("met", "MISSED", "pending")
     assert figures["python_control"]["mixed_timebase"]
+    # the whole-process figures are there (measured in fresh processes, not judged here)
+    for key in ("run_24h.peak_rss_mb", "run_long_minus_60s_mb", "whole_process_ratio", "batch_10000.pss_mb"):
+        assert results["process_values"][key] is not None, (key, results["process"])
+    assert results["process"]["whole_process"]["max_abs_diff_angles"] == 0.0
+
+
+def test_every_loop_gives_our_numbers(quick: tuple[subprocess.CompletedProcess[str], Path]) -> None:
+    figures = json.loads(quick[1].read_text())["figures"]
+    for name in ("ours_python", "plain_fmpy", "plain_fmpy_fast", "lockstep_64", "lockstep_64_summary",
+                 "lockstep_256_summary"):
+        assert figures[name]["check"]["passed"] is True, (name, figures[name]["check"])
 
 
 def test_plain_loop_reproduces_ours(quick: tuple[subprocess.CompletedProcess[str], Path]) -> None:

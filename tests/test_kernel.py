@@ -111,6 +111,7 @@ def test_chunking_does_not_change_a_number(monkeypatch: pytest.MonkeyPatch, nois
     """Chunks of 7 samples (across the noise blocks, the rate limiter's recursion, the records)
     give the run of the default chunks, with every 3rd sample recorded."""
     whole = run_loops([fmu(name="w")], [make_loop(noise=noise, stop_time=9.0)], record_every=3)[0]
+    assert whole.metrics == compute_metrics(whole)  # the metrics of the samples kept
     monkeypatch.setattr(master, "CHUNK_MIN", 7)
     monkeypatch.setattr(master, "CHUNK_MAX", 7)
     for engine in ("native", "python"):
