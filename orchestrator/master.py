@@ -289,9 +289,17 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
     return results
 
 
+#: The parts of `CompiledLoop` that kernel.c computes: a new one (a block that compiles to more
+#: than the affine map, e.g. conditional integration) sends the loops to the Python path.
+KERNEL_COMPILED_FIELDS = frozenset({"layout", "F", "q", "quantised", "v_max", "u0", "compensation_gain",
+                                    "noise_std", "seed", "observer", "derivative_a", "x0"})
+
+
 def _kernel_refusal(plants: Sequence[Plant], loops: Sequence[Loop]) -> str:
     """Why the native kernel cannot run these loops ("" if it can): it knows the shipped blocks
-    exactly (a subclass may change a block's behaviour) and the FMU plants."""
+    exactly (a subclass may change a block's behaviour), the fields of Loop and CompiledLoop
+    (a new one may), and the FMU plants. A change to a shipped block's behaviour that shows in
+    none of them must add its own refusal here."""
     from .blocks import Compensator, DisturbanceObserver, LQServo, Reference, Saturation, Sensor
 
     known = {"servo": (LQServo,), "observer": (DisturbanceObserver, type(None)),
@@ -308,6 +316,9 @@ def _kernel_refusal(plants: Sequence[Plant], loops: Sequence[Loop]) -> str:
         for name in extra:  # a loop field added after the kernel was written
             if getattr(loop, name) != Loop.__dataclass_fields__[name].default:
                 return f"the kernel does not know the loop's {name}"
+    unknown = set(CompiledLoop.__dataclass_fields__) - KERNEL_COMPILED_FIELDS
+    if unknown:  # the compiled loop has grown a part the kernel does not compute
+        return f"the kernel does not know the compiled loop's {', '.join(sorted(unknown))}"
     if not all(hasattr(p, "native_spec") for p in plants):
         return "a plant is not an FMU (no native_spec)"
     from .native import MAX_COLUMNS

@@ -139,6 +139,14 @@ def test_unknown_blocks_fall_back_to_the_python_path(monkeypatch: pytest.MonkeyP
     assert_same(plain, fallback)  # same equations, so the same numbers
 
 
+def test_a_compiled_loop_with_a_part_the_kernel_does_not_know_falls_back(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(master, "KERNEL_COMPILED_FIELDS", master.KERNEL_COMPILED_FIELDS - {"x0"})
+    assert "compiled loop's x0" in master._kernel_refusal([fmu(name="c")], [make_loop(stop_time=0.1)])
+    with pytest.raises(ValueError, match="compiled loop's x0"):
+        run_loop(fmu(name="d"), make_loop(stop_time=0.1), engine="native")
+
+
 def test_a_non_fmu_plant_runs_on_the_python_path() -> None:
     from orchestrator.monolithic import ScipyPlant
     from orchestrator.params import load_parameter_set
