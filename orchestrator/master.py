@@ -185,10 +185,24 @@ class MemoryRecorder:
         self.data: np.ndarray | None = None  # allocated at the first sample: every row kept
         self.count = 0
 
-    def add(self, start: int, rows: np.ndarray) -> None:
+    def _allocate(self) -> np.ndarray:
         if self.data is None:
             kept = (self.n - 1) // self.every + 1 + (1 if (self.n - 1) % self.every else 0)
             self.data = np.empty((kept, len(SIGNALS)))
+        return self.data
+
+    def rows_for(self, start: int, m: int) -> np.ndarray | None:
+        """Where samples start ... start + m - 1 go when every one is kept (the master writes them
+        there itself, saving a copy); None otherwise (then `add`)."""
+        if self.every > 1:
+            return None
+        rows = self._allocate()[self.count:self.count + m]
+        self.count += m
+        return rows
+
+    def add(self, start: int, rows: np.ndarray) -> None:
+        self._allocate()
+        assert self.data is not None
         if self.every > 1:
             index = np.arange(start, start + len(rows))
             rows = rows[(index % self.every == 0) | (index == self.n - 1)]
@@ -205,7 +219,7 @@ class MemoryRecorder:
 #: "native" (the kernel, or ValueError saying why not), "python" (the reference).
 ENGINES = ("auto", "native", "python")
 CHUNK_BYTES = 32 << 20           # working rows per chunk, all runs together
-CHUNK_MIN, CHUNK_MAX = 1024, 16384
+CHUNK_MIN, CHUNK_MAX = 1024, 4096  # a single run's buffers stay small and warm (~1 MB)
 NOISE_BLOCK = 4096               # noise samples drawn at a time (the sensor's stream)
 
 
@@ -276,7 +290,12 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
                                      w[:, L.V:L.V + 2])
                 w = rows[i, :m]
                 if wants[i]:
-                    recorders[i].add(k0, _signals(w, times[:m], compiled[i], signals[:m]))
+                    place = getattr(recorders[i], "rows_for", None)  # a recorder's own rows to fill
+                    target = place(k0, m) if place is not None else None
+                    if target is not None:
+                        _signals(w, times[:m], compiled[i], target)
+                    else:
+                        recorders[i].add(k0, _signals(w, times[:m], compiled[i], signals[:m]))
         if (ended < n).all():
             break
 
