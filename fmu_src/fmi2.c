@@ -321,13 +321,15 @@ fmi2Status fmi2EnterEventMode(fmi2Component c) {
 }
 
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo) {
+    int changed = 0;
     BEGIN("fmi2NewDiscreteStates", MODE_EVENT)
     ME_ONLY("fmi2NewDiscreteStates")
     CHECK_ARRAY("fmi2NewDiscreteStates", eventInfo, 1)
+    if (plant_update_discrete_states(PLANT(c), &changed) != PLANT_OK) return fmi2Error;
     eventInfo->newDiscreteStatesNeeded = fmi2False;
     eventInfo->terminateSimulation = fmi2False;
     eventInfo->nominalsOfContinuousStatesChanged = fmi2False;
-    eventInfo->valuesOfContinuousStatesChanged = fmi2False;
+    eventInfo->valuesOfContinuousStatesChanged = changed ? fmi2True : fmi2False;
     eventInfo->nextEventTimeDefined = fmi2False;
     eventInfo->nextEventTime = 0.0;
     return fmi2OK;
@@ -372,13 +374,10 @@ fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx
 }
 
 fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
-    (void)eventIndicators;
     BEGIN("fmi2GetEventIndicators", MODE_INIT | MODES_RUNNING | MODE_TERMINATED | MODE_ERROR)
     ME_ONLY("fmi2GetEventIndicators")
-    if (ni == 0) return fmi2OK;
-    plant_log(PLANT(c), PLANT_ERROR, "logStatusError",
-              "fmi2GetEventIndicators: this FMU has no event indicators (asked for %zu).", ni);
-    return fmi2Error;
+    CHECK_ARRAY("fmi2GetEventIndicators", eventIndicators, ni)
+    return to_fmi2(plant_get_event_indicators(PLANT(c), eventIndicators, ni));
 }
 
 fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {

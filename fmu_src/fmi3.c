@@ -568,11 +568,16 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
                                     fmi3Boolean *nominalsOfContinuousStatesChanged,
                                     fmi3Boolean *valuesOfContinuousStatesChanged,
                                     fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime) {
+    int changed = 0;
     BEGIN("fmi3UpdateDiscreteStates", MODE_EVENT)
+    if (PLANT(instance)->interface == PLANT_MODEL_EXCHANGE &&
+        plant_update_discrete_states(PLANT(instance), &changed) != PLANT_OK) {
+        return fmi3Error;
+    }
     if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
     if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = fmi3False;
-    if (valuesOfContinuousStatesChanged) *valuesOfContinuousStatesChanged = fmi3False;
+    if (valuesOfContinuousStatesChanged) *valuesOfContinuousStatesChanged = changed ? fmi3True : fmi3False;
     if (nextEventTimeDefined) *nextEventTimeDefined = fmi3False;
     if (nextEventTime) *nextEventTime = 0.0;
     return fmi3OK;
@@ -619,11 +624,10 @@ fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 
 }
 
 fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t nEventIndicators) {
-    (void)eventIndicators;
     BEGIN("fmi3GetEventIndicators", MODE_INIT | MODES_RUNNING | MODE_TERMINATED | MODE_ERROR)
     ME_ONLY("fmi3GetEventIndicators")
-    if (nEventIndicators == 0) return fmi3OK;
-    return unsupported(instance, "fmi3GetEventIndicators", "this FMU has no event indicators");
+    CHECK_ARRAY("fmi3GetEventIndicators", eventIndicators, nEventIndicators)
+    return to_fmi3(plant_get_event_indicators(PLANT(instance), eventIndicators, nEventIndicators));
 }
 
 fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
@@ -645,7 +649,7 @@ fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
     BEGIN("fmi3GetNumberOfEventIndicators", MODES_ANY)
     CHECK_ARRAY("fmi3GetNumberOfEventIndicators", nEventIndicators, 1)
-    *nEventIndicators = 0;
+    *nEventIndicators = HELI_NEVENTS;
     return fmi3OK;
 }
 

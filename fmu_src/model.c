@@ -52,9 +52,20 @@ static void lag_rates(const HeliParams *p, const double x[HELI_NX], const double
  *   J_e eps''    = L_a (T_f + T_b) cos(rho) - g ((M_f+M_b) L_a - M_w L_w) cos(eps) - b_e eps' - w_d
  *   J_p rho''    = L_h (T_f - T_b) - g (M_f - M_b) L_h cos(rho) - p6 eps'' - b_p rho' + w_p
  *   J_t lambda'' = -L_a (T_f + T_b) sin(rho) cos(eps) - b_t lambda' + w_t
- * with J_t = J_e and p6 = (M_f - M_b) L_a L_h (paper Eq. 1). */
-static void nonlinear_derivatives(const HeliParams *p, const double x[HELI_NX],
-                                  const double u[HELI_NU], double dx[HELI_NX]) {
+ * with J_t = J_e and p6 = (M_f - M_b) L_a L_h (paper Eq. 1).
+ *
+ * An axis on a stop keeps the acceleration zero while it would push into the stop (the stop's
+ * reaction), so the pitch equation sees eps'' = 0 while the elevation rests on its stop. The
+ * free accelerations (as if no stop held the axis) go to free[] when it is not NULL. */
+static double held(int contact, double accel) {
+    if (contact == HELI_ON_LOWER && accel < 0.0) return 0.0;
+    if (contact == HELI_ON_UPPER && accel > 0.0) return 0.0;
+    return accel;
+}
+
+static void nonlinear_accelerations(const HeliParams *p, const int contact[HELI_NAXES],
+                                    const double x[HELI_NX], const double u[HELI_NU], double acc[3],
+                                    double free[HELI_NAXES]) {
     double T_f, T_b;
     const double J_e = heli_elevation_inertia(p);
     const double J_p = heli_pitch_inertia(p);
@@ -63,18 +74,33 @@ static void nonlinear_derivatives(const HeliParams *p, const double x[HELI_NX],
     heli_thrusts(p, x, u, &T_f, &T_b);
 
     const double gravity = p->g * ((p->M_f + p->M_b) * p->L_a - p->M_w * p->L_w) * cos_eps;
-    const double dd_eps = (p->L_a * (T_f + T_b) * cos_rho - gravity - p->b_e * x[3] - u[2]) / J_e;
+    const double free_eps = (p->L_a * (T_f + T_b) * cos_rho - gravity - p->b_e * x[3] - u[2]) / J_e;
+    const double dd_eps = held(contact[0], free_eps);
     const double p6 = (p->M_f - p->M_b) * p->L_a * p->L_h;
-    const double dd_rho = (p->L_h * (T_f - T_b) - p->g * (p->M_f - p->M_b) * p->L_h * cos_rho
-                           - p6 * dd_eps - p->b_p * x[4] + u[3]) / J_p;
-    const double dd_lam = (-p->L_a * (T_f + T_b) * sin(rho) * cos_eps - p->b_t * x[5] + u[4]) / J_e;
+    const double free_rho = (p->L_h * (T_f - T_b) - p->g * (p->M_f - p->M_b) * p->L_h * cos_rho
+                             - p6 * dd_eps - p->b_p * x[4] + u[3]) / J_p;
+    acc[0] = dd_eps;
+    acc[1] = held(contact[1], free_rho);
+    acc[2] = (-p->L_a * (T_f + T_b) * sin(rho) * cos_eps - p->b_t * x[5] + u[4]) / J_e;
+    if (free) {
+        free[0] = free_eps;
+        free[1] = free_rho;
+    }
+}
 
+static void nonlinear_derivatives(const HeliParams *p, const int contact[HELI_NAXES],
+                                  const double x[HELI_NX], const double u[HELI_NU], double dx[HELI_NX]) {
+    double acc[3];
+    nonlinear_accelerations(p, contact, x, u, acc, NULL);
     dx[0] = x[3];
     dx[1] = x[4];
     dx[2] = x[5];
-    dx[3] = dd_eps;
-    dx[4] = dd_rho;
-    dx[5] = dd_lam;
+    dx[3] = acc[0];
+    dx[4] = acc[1];
+    dx[5] = acc[2];
+    /* resting on a stop: the angle does not move either */
+    if (contact[0] != HELI_FREE && acc[0] == 0.0) dx[0] = 0.0;
+    if (contact[1] != HELI_FREE && acc[1] == 0.0) dx[1] = 0.0;
     lag_rates(p, x, u, dx);
 }
 
@@ -134,26 +160,177 @@ static void linear_derivatives(const HeliParams *p, const double x[HELI_NX], con
     }
 }
 
-void heli_derivatives(const HeliParams *p, const double x[HELI_NX], const double u[HELI_NU],
-                      double dx[HELI_NX]) {
+void heli_derivatives(const HeliParams *p, const int contact[HELI_NAXES], const double x[HELI_NX],
+                      const double u[HELI_NU], double dx[HELI_NX]) {
     if (p->model == HELI_LINEAR) {
         linear_derivatives(p, x, u, dx);
     } else {
-        nonlinear_derivatives(p, x, u, dx);
+        nonlinear_derivatives(p, contact, x, u, dx);
     }
 }
 
-void heli_rk4_step(const HeliParams *p, double x[HELI_NX], const double u[HELI_NU], double h) {
+void heli_rk4_step(const HeliParams *p, const int contact[HELI_NAXES], double x[HELI_NX],
+                   const double u[HELI_NU], double h) {
     double k1[HELI_NX], k2[HELI_NX], k3[HELI_NX], k4[HELI_NX], xt[HELI_NX];
     int i;
-    heli_derivatives(p, x, u, k1);
+    heli_derivatives(p, contact, x, u, k1);
     for (i = 0; i < HELI_NX; i++) xt[i] = x[i] + 0.5 * h * k1[i];
-    heli_derivatives(p, xt, u, k2);
+    heli_derivatives(p, contact, xt, u, k2);
     for (i = 0; i < HELI_NX; i++) xt[i] = x[i] + 0.5 * h * k2[i];
-    heli_derivatives(p, xt, u, k3);
+    heli_derivatives(p, contact, xt, u, k3);
     for (i = 0; i < HELI_NX; i++) xt[i] = x[i] + h * k3[i];
-    heli_derivatives(p, xt, u, k4);
+    heli_derivatives(p, contact, xt, u, k4);
     for (i = 0; i < HELI_NX; i++) x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+}
+
+/* ---- mechanical stops: event indicators, resets, event location --------------------------- */
+
+static int has_lower(double stop) { return stop > -HELI_NO_STOP; }
+static int has_upper(double stop) { return stop < HELI_NO_STOP; }
+
+static void axis_stops(const HeliParams *p, int axis, double *lower, double *upper) {
+    *lower = axis == 0 ? p->eps_min : p->rho_min;
+    *upper = axis == 0 ? p->eps_max : p->rho_max;
+}
+
+void heli_event_indicators(const HeliParams *p, const int contact[HELI_NAXES], const double x[HELI_NX],
+                           const double u[HELI_NU], double z[HELI_NEVENTS]) {
+    double acc[3], free[HELI_NAXES] = {0.0, 0.0};
+    const int nonlinear = p->model != HELI_LINEAR;
+    /* the accelerations only matter for an axis on a stop */
+    if (nonlinear && (contact[0] != HELI_FREE || contact[1] != HELI_FREE)) {
+        nonlinear_accelerations(p, contact, x, u, acc, free);
+    }
+    for (int a = 0; a < HELI_NAXES; a++) {
+        double lower, upper;
+        axis_stops(p, a, &lower, &upper);
+        z[2 * a] = !nonlinear || !has_lower(lower) ? 1.0
+                   : contact[a] == HELI_ON_LOWER ? -free[a] : x[a] - lower;
+        z[2 * a + 1] = !nonlinear || !has_upper(upper) ? 1.0
+                       : contact[a] == HELI_ON_UPPER ? free[a] : upper - x[a];
+    }
+    z[4] = p->V_max - u[0];
+    z[5] = u[0] + p->V_max;
+    z[6] = p->V_max - u[1];
+    z[7] = u[1] + p->V_max;
+}
+
+/* The free acceleration of `axis` with the angle on `stop` and the rate zero (the other axis
+ * as it is). */
+static double free_acceleration_at(const HeliParams *p, const int contact[HELI_NAXES],
+                                   const double x[HELI_NX], const double u[HELI_NU], int axis,
+                                   double stop) {
+    double xs[HELI_NX], acc[3], free[HELI_NAXES];
+    int c[HELI_NAXES];
+    memcpy(xs, x, sizeof(xs));
+    memcpy(c, contact, sizeof(c));
+    xs[axis] = stop;
+    xs[3 + axis] = 0.0;
+    c[axis] = HELI_FREE;
+    nonlinear_accelerations(p, c, xs, u, acc, free);
+    return free[axis];
+}
+
+/* One axis at an event; side = HELI_ON_LOWER or HELI_ON_UPPER (the sign that points into it). */
+static int impact(const HeliParams *p, int contact[HELI_NAXES], double x[HELI_NX], const double u[HELI_NU],
+                  int axis, int side, double stop, HeliStopEvent *event) {
+    const double before = x[3 + axis];
+    const double after = -p->restitution * before;
+    const double pushed = side * free_acceleration_at(p, contact, x, u, axis, stop);  /* > 0: pushes in */
+    x[axis] = stop;
+    event->stop = side;
+    event->rate_before = before;
+    if (fabs(after) < HELI_REST_RATE && pushed >= 0.0) {
+        x[3 + axis] = 0.0;
+        contact[axis] = side;
+        event->kind = HELI_REST;
+    } else {
+        x[3 + axis] = after;
+        event->kind = before != 0.0 ? HELI_BOUNCE : HELI_NO_EVENT;
+    }
+    event->rate_after = x[3 + axis];
+    return event->kind != HELI_NO_EVENT;
+}
+
+int heli_apply_stops(const HeliParams *p, int contact[HELI_NAXES], double x[HELI_NX],
+                     const double u[HELI_NU], double tol, HeliStopEvent events[HELI_NAXES]) {
+    HeliStopEvent none[HELI_NAXES];
+    int changed = 0;
+    if (!events) events = none;
+    memset(events, 0, sizeof(HeliStopEvent) * HELI_NAXES);
+    if (p->model == HELI_LINEAR) return 0;
+    for (int a = 0; a < HELI_NAXES; a++) {  /* elevation first: pitch feels its reaction */
+        double lower, upper;
+        HeliStopEvent *e = &events[a];
+        axis_stops(p, a, &lower, &upper);
+        if (contact[a] == HELI_FREE) {
+            if (has_lower(lower) && x[a] <= lower + tol && x[3 + a] <= 0.0) {
+                changed += impact(p, contact, x, u, a, HELI_ON_LOWER, lower, e);
+            } else if (has_upper(upper) && x[a] >= upper - tol && x[3 + a] >= 0.0) {
+                changed += impact(p, contact, x, u, a, HELI_ON_UPPER, upper, e);
+            }
+        } else {
+            const double stop = contact[a] == HELI_ON_LOWER ? lower : upper;
+            const double pushed = contact[a] * free_acceleration_at(p, contact, x, u, a, stop);
+            if (pushed < 0.0) {
+                e->kind = HELI_LIFT_OFF;
+                e->stop = contact[a];
+                e->rate_before = e->rate_after = x[3 + a];
+                contact[a] = HELI_FREE;
+                changed++;
+            }
+        }
+    }
+    return changed;
+}
+
+/* Whether a stop indicator that was >= 0 at z0 is < 0 after an RK4 step of length tau. */
+static int crossed(const HeliParams *p, const int contact[HELI_NAXES], const double x0[HELI_NX],
+                   const double u[HELI_NU], const double z0[HELI_NEVENTS], double tau, double x[HELI_NX]) {
+    double z[HELI_NEVENTS];
+    memcpy(x, x0, sizeof(double) * HELI_NX);
+    heli_rk4_step(p, contact, x, u, tau);
+    heli_event_indicators(p, contact, x, u, z);
+    for (int i = 0; i < 2 * HELI_NAXES; i++) {
+        if (z0[i] >= 0.0 && z[i] < 0.0) return 1;
+    }
+    return 0;
+}
+
+int heli_rk4_step_events(const HeliParams *p, int contact[HELI_NAXES], double x[HELI_NX],
+                         const double u[HELI_NU], double t, double h, HeliEventFunction *on_event,
+                         void *context) {
+    double left = h, x1[HELI_NX], z0[HELI_NEVENTS];
+    int events = 0;
+    if (p->model == HELI_LINEAR) {
+        heli_rk4_step(p, contact, x, u, h);
+        return 0;
+    }
+    for (;;) {
+        double lo = 0.0, hi = left;
+        heli_event_indicators(p, contact, x, u, z0);
+        if (!crossed(p, contact, x, u, z0, left, x1)) {
+            memcpy(x, x1, sizeof(x1));
+            return events;
+        }
+        while (hi - lo > HELI_EVENT_TIME_TOL) {  /* bisection: the first crossing lies in (lo, hi] */
+            const double mid = 0.5 * (lo + hi);
+            if (mid <= lo || mid >= hi) break;
+            if (crossed(p, contact, x, u, z0, mid, x1)) hi = mid; else lo = mid;
+        }
+        crossed(p, contact, x, u, z0, hi, x1);
+        memcpy(x, x1, sizeof(x1));
+        {
+            HeliStopEvent what[HELI_NAXES];
+            heli_apply_stops(p, contact, x, u, 0.0, what);
+            for (int a = 0; a < HELI_NAXES; a++) {
+                if (what[a].kind != HELI_NO_EVENT && on_event) on_event(context, t + (h - left) + hi, a, &what[a]);
+            }
+        }
+        if (++events > HELI_MAX_EVENTS_PER_STEP) return -1;
+        if (hi >= left) return events;
+        left -= hi;
+    }
 }
 
 /* ---- matrix exponential of the augmented matrix [[F h, G h], [0, 0]] --------------------- */
@@ -252,6 +429,28 @@ const char *heli_check_params(const HeliParams *p, const char **rule) {
     if (p->model != HELI_LINEAR && p->model != HELI_NONLINEAR) {
         *rule = "0 (linear) or 1 (nonlinear)";
         return "model";
+    }
+    if (!(isfinite(p->restitution) && p->restitution >= 0.0 && p->restitution < 1.0)) {
+        *rule = "a number in [0, 1)";
+        return "restitution";
+    }
+    {
+        const struct { const char *name; double value; double other; } stops[] = {
+            {"eps_min", p->eps_min, p->eps_max}, {"eps_max", p->eps_max, p->eps_min},
+            {"rho_min", p->rho_min, p->rho_max}, {"rho_max", p->rho_max, p->rho_min},
+        };
+        for (size_t i = 0; i < sizeof(stops) / sizeof(stops[0]); i++) {
+            if (!isfinite(stops[i].value)) {
+                *rule = "a finite number (a stop at or beyond +-1000 rad is no stop)";
+                return stops[i].name;
+            }
+        }
+        for (size_t i = 0; i < sizeof(stops) / sizeof(stops[0]); i += 2) {
+            if (!(stops[i].value < stops[i].other)) {
+                *rule = i == 0 ? "a number below eps_max" : "a number below rho_max";
+                return stops[i].name;
+            }
+        }
     }
     *rule = NULL;
     return NULL;

@@ -14,6 +14,23 @@ enum { HELI_NX = 8, HELI_NU = 5 };
 /* Affine inputs of the linear model: clamped voltages, the three torques, and a constant 1. */
 enum { HELI_NZ = 6 };
 
+/* Mechanical stops (docs/plant-model.md, "Mechanical stops"): elevation (axis 0, state 0) and
+ * pitch (axis 1, state 1) each have a lower and an upper stop; travel has none. The contact
+ * state of an axis is HELI_FREE, HELI_ON_LOWER or HELI_ON_UPPER. */
+enum { HELI_NAXES = 2 };
+enum { HELI_ON_LOWER = -1, HELI_FREE = 0, HELI_ON_UPPER = 1 };
+
+/* Event indicators: eps_min, eps_max, rho_min, rho_max, then the amplifier limit of V_f (upper,
+ * lower) and of V_b (upper, lower). Each is > 0 away from its event. */
+enum { HELI_NEVENTS = 8 };
+
+/* A stop at or beyond +-HELI_NO_STOP rad is no stop (its indicator is the constant 1). */
+#define HELI_NO_STOP 1000.0
+
+/* An impact leaving the axis slower than this (rad/s) while the torque pushes it onto the stop
+ * ends the bouncing: the axis rests on the stop (no endless sequence of ever shorter bounces). */
+#define HELI_REST_RATE 1e-3
+
 typedef enum { HELI_LINEAR = 0, HELI_NONLINEAR = 1 } HeliModelKind;
 
 typedef struct {
@@ -30,8 +47,24 @@ typedef struct {
     double b_e;    /* N.m.s/rad */
     double b_p;    /* N.m.s/rad */
     double b_t;    /* N.m.s/rad */
+    double eps_min, eps_max;  /* rad, elevation stops */
+    double rho_min, rho_max;  /* rad, pitch stops */
+    double restitution;       /* rate after an impact / rate before, in [0, 1) */
     int model;     /* HeliModelKind */
 } HeliParams;
+
+/* What a stop did at an event, per axis (heli_apply_stops). */
+typedef enum { HELI_NO_EVENT = 0, HELI_BOUNCE, HELI_REST, HELI_LIFT_OFF } HeliStopEventKind;
+
+typedef struct {
+    HeliStopEventKind kind;
+    int stop;            /* HELI_ON_LOWER or HELI_ON_UPPER */
+    double rate_before;  /* rad/s */
+    double rate_after;   /* rad/s */
+} HeliStopEvent;
+
+/* Called for every stop event found inside heli_rk4_step_events: t is the time of the event. */
+typedef void HeliEventFunction(void *context, double t, int axis, const HeliStopEvent *event);
 
 /* Elevation (and travel) inertia (M_f+M_b) L_a^2 + M_w L_w^2, kg.m2 (paper e1 = e3). */
 double heli_elevation_inertia(const HeliParams *p);
@@ -49,12 +82,38 @@ double heli_saturate(double v, double v_max);
 void heli_thrusts(const HeliParams *p, const double x[HELI_NX], const double u[HELI_NU],
                   double *T_f, double *T_b);
 
-/* dx/dt of the selected model. */
-void heli_derivatives(const HeliParams *p, const double x[HELI_NX], const double u[HELI_NU],
-                      double dx[HELI_NX]);
+/* dx/dt of the selected model. An axis resting on a stop (contact) stays there while the net
+ * torque pushes it in: its angle and rate have zero derivatives. */
+void heli_derivatives(const HeliParams *p, const int contact[HELI_NAXES], const double x[HELI_NX],
+                      const double u[HELI_NU], double dx[HELI_NX]);
 
-/* One classic Runge-Kutta (RK4) step of size h, inputs held. */
-void heli_rk4_step(const HeliParams *p, double x[HELI_NX], const double u[HELI_NU], double h);
+/* One classic Runge-Kutta (RK4) step of size h, inputs held, contact states held. */
+void heli_rk4_step(const HeliParams *p, const int contact[HELI_NAXES], double x[HELI_NX],
+                   const double u[HELI_NU], double h);
+
+/* The event indicators z (HELI_NEVENTS values). A free axis: the distance to each stop; an axis
+ * on a stop: the acceleration it would have if free, signed so that z > 0 while it is pressed
+ * onto the stop (lift-off when z turns negative). The linear model has no stops (z = 1). */
+void heli_event_indicators(const HeliParams *p, const int contact[HELI_NAXES], const double x[HELI_NX],
+                           const double u[HELI_NU], double z[HELI_NEVENTS]);
+
+/* The discrete changes of the stops at an event: a free axis within `tol` rad of a stop (or past
+ * it) and moving in is put onto the stop, its rate reversed times the restitution, or brought to
+ * rest on the stop when slower than HELI_REST_RATE and pushed in; an axis on a stop lifts off when
+ * the torque no longer pushes it in. Returns the number of axes that changed; `events` (may be
+ * NULL) says what happened per axis. */
+int heli_apply_stops(const HeliParams *p, int contact[HELI_NAXES], double x[HELI_NX],
+                     const double u[HELI_NU], double tol, HeliStopEvent events[HELI_NAXES]);
+
+/* An RK4 step of size h from time t that stops at every stop event on the way: the instant is
+ * found by bisection on the step length (to HELI_EVENT_TIME_TOL s), the step is taken to it,
+ * the stops' changes applied (on_event is told), and the step resumes for what is left.
+ * Returns the number of events, or -1 after more than HELI_MAX_EVENTS_PER_STEP of them. */
+#define HELI_EVENT_TIME_TOL 1e-13
+#define HELI_MAX_EVENTS_PER_STEP 1000
+int heli_rk4_step_events(const HeliParams *p, int contact[HELI_NAXES], double x[HELI_NX],
+                         const double u[HELI_NU], double t, double h, HeliEventFunction *on_event,
+                         void *context);
 
 /* The linear model as dx/dt = F x + G z with z = heli_linear_inputs(u). */
 void heli_linear_system(const HeliParams *p, double F[HELI_NX][HELI_NX], double G[HELI_NX][HELI_NZ]);

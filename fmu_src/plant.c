@@ -12,6 +12,9 @@
 
 #include "variables.h"
 
+/* the variable table and the model agree on the number of event indicators */
+typedef char heli_event_indicator_count_check[HELI_N_EVENT_INDICATORS == HELI_NEVENTS ? 1 : -1];
+
 static const char *mode_name(PlantMode mode) {
     switch (mode) {
         case MODE_INSTANTIATED: return "Instantiated";
@@ -75,6 +78,11 @@ static void set_defaults(PlantState *s) {
     s->p.b_e = HELI_START_b_e;
     s->p.b_p = HELI_START_b_p;
     s->p.b_t = HELI_START_b_t;
+    s->p.eps_min = HELI_START_eps_min;
+    s->p.eps_max = HELI_START_eps_max;
+    s->p.rho_min = HELI_START_rho_min;
+    s->p.rho_max = HELI_START_rho_max;
+    s->p.restitution = HELI_START_restitution;
     s->p.model = HELI_START_model;
     s->x0[0] = HELI_START_eps0;
     s->x0[1] = HELI_START_rho0;
@@ -90,6 +98,51 @@ static void apply_initial_state(PlantState *s) {
     for (int i = 0; i < 6; i++) s->x[i] = s->x0[i];
     s->x[6] = s->p.K_t * heli_saturate(s->u[0], s->p.V_max);
     s->x[7] = s->p.K_t * heli_saturate(s->u[1], s->p.V_max);
+    s->contact[0] = s->contact[1] = HELI_FREE;
+}
+
+/* How close above a stop (rad) an axis counts as on it when an importer's event brings it there. */
+#define CONTACT_TOLERANCE 1e-9
+
+static const char *axis_name(int axis) { return axis == 0 ? "elevation" : "pitch"; }
+
+static void log_stop_event(void *context, double t, int axis, const HeliStopEvent *e) {
+    static const char *kinds[] = {"none", "bounce", "rest", "lift-off"};
+    plant_log((const Plant *)context, PLANT_OK, "logEvents",
+              "stop event at t = %.17g s: %s %s stop, %s, rate %.17g -> %.17g rad/s", t, axis_name(axis),
+              e->stop < 0 ? "lower" : "upper", kinds[e->kind], e->rate_before, e->rate_after);
+}
+
+static int apply_stops(Plant *plant, double tol) {
+    HeliStopEvent events[HELI_NAXES];
+    PlantState *s = &plant->s;
+    const int changed = heli_apply_stops(&s->p, s->contact, s->x, s->u, tol, events);
+    for (int a = 0; a < HELI_NAXES; a++) {
+        if (events[a].kind != HELI_NO_EVENT) log_stop_event(plant, s->time, a, &events[a]);
+    }
+    return changed;
+}
+
+/* The initial angles must lie within the stops; an axis starting on a stop rests there if pushed in. */
+static PlantStatus check_initial_contact(Plant *plant) {
+    PlantState *s = &plant->s;
+    const struct { const char *name, *stop; double value, bound; int below; } checks[] = {
+        {"eps0", "eps_min", s->x[0], s->p.eps_min, 1}, {"eps0", "eps_max", s->x[0], s->p.eps_max, 0},
+        {"rho0", "rho_min", s->x[1], s->p.rho_min, 1}, {"rho0", "rho_max", s->x[1], s->p.rho_max, 0},
+    };
+    if (s->p.model == HELI_LINEAR) return PLANT_OK;
+    for (size_t i = 0; i < sizeof(checks) / sizeof(checks[0]); i++) {
+        const double past = checks[i].below ? checks[i].bound - checks[i].value : checks[i].value - checks[i].bound;
+        if (past > 0.0) {
+            plant_log(plant, PLANT_ERROR, "logStatusError",
+                      "Parameter %s = %.17g is past the %s stop %s = %.17g: the angle must start within "
+                      "the stops.", checks[i].name, checks[i].value, checks[i].below ? "lower" : "upper",
+                      checks[i].stop, checks[i].bound);
+            return PLANT_ERROR;
+        }
+    }
+    apply_stops(plant, 0.0);
+    return PLANT_OK;
 }
 
 Plant *plant_new(const char *instance_name, PlantInterface interface, PlantLogFunction *log,
@@ -139,6 +192,7 @@ PlantStatus plant_exit_initialization(Plant *plant) {
         return fail(plant, "Parameter %s is invalid: allowed is %s.", "step_size", "a finite number > 0");
     }
     apply_initial_state(s);
+    if (check_initial_contact(plant) != PLANT_OK) return PLANT_ERROR;
     heli_linear_system(&s->p, s->F, s->G);
     s->cached_h = 0.0;
     s->mode = plant->interface == PLANT_CO_SIMULATION ? MODE_STEP : MODE_EVENT;
@@ -162,6 +216,11 @@ static double *parameter_slot(PlantState *s, unsigned vr) {
         case vr_b_e: return &s->p.b_e;
         case vr_b_p: return &s->p.b_p;
         case vr_b_t: return &s->p.b_t;
+        case vr_eps_min: return &s->p.eps_min;
+        case vr_eps_max: return &s->p.eps_max;
+        case vr_rho_min: return &s->p.rho_min;
+        case vr_rho_max: return &s->p.rho_max;
+        case vr_restitution: return &s->p.restitution;
         case vr_eps0: return &s->x0[0];
         case vr_rho0: return &s->x0[1];
         case vr_lambda0: return &s->x0[2];
@@ -217,9 +276,17 @@ PlantStatus plant_get_real(Plant *plant, unsigned vr, double *value) {
         case vr_travel_accel:
         case vr_der_thrust_f:
         case vr_der_thrust_b:
-            heli_derivatives(&s->p, s->x, s->u, dx);
+            heli_derivatives(&s->p, s->contact, s->x, s->u, dx);
             *value = dx[3 + (int)(vr - vr_elevation_accel)];
             return PLANT_OK;
+        case vr_indicator_eps_min: case vr_indicator_eps_max: case vr_indicator_rho_min:
+        case vr_indicator_rho_max: case vr_indicator_V_f_max: case vr_indicator_V_f_min:
+        case vr_indicator_V_b_max: case vr_indicator_V_b_min: {
+            double z[HELI_NEVENTS];
+            heli_event_indicators(&s->p, s->contact, s->x, s->u, z);
+            *value = z[vr - vr_indicator_eps_min];
+            return PLANT_OK;
+        }
         case vr_J_e: *value = heli_elevation_inertia(&s->p); return PLANT_OK;
         case vr_J_p: *value = heli_pitch_inertia(&s->p); return PLANT_OK;
         case vr_u0: *value = heli_hover_voltage(&s->p); return PLANT_OK;
@@ -354,7 +421,17 @@ PlantStatus plant_do_step(Plant *plant, const char *function, double t, double h
         const double steps = ceil(ratio - 1e-9 * ratio);
         const long n = steps < 1.0 ? 1 : (long)steps;
         const double dt = h / (double)n;
-        for (long k = 0; k < n; k++) heli_rk4_step(&s->p, s->x, s->u, dt);
+        apply_stops(plant, 0.0);  /* new inputs may lift an axis off its stop */
+        for (long k = 0; k < n; k++) {
+            if (heli_rk4_step_events(&s->p, s->contact, s->x, s->u, t + (double)k * dt, dt, log_stop_event,
+                                     plant) < 0) {
+                s->mode = MODE_ERROR;
+                plant_log(plant, PLANT_ERROR, "logStatusError",
+                          "%s: more than %d stop events within %.17g s after t = %.17g.", function,
+                          HELI_MAX_EVENTS_PER_STEP, dt, t + (double)k * dt);
+                return PLANT_ERROR;
+            }
+        }
     }
     if (!all_finite(s->x, HELI_NX)) {
         s->mode = MODE_ERROR;
@@ -403,7 +480,27 @@ PlantStatus plant_get_states(Plant *plant, double x[], size_t n) {
 
 PlantStatus plant_get_derivatives(Plant *plant, double dx[], size_t n) {
     if (check_count(plant, "GetDerivatives", n) != PLANT_OK) return PLANT_ERROR;
-    heli_derivatives(&plant->s.p, plant->s.x, plant->s.u, dx);
+    heli_derivatives(&plant->s.p, plant->s.contact, plant->s.x, plant->s.u, dx);
+    return PLANT_OK;
+}
+
+PlantStatus plant_get_event_indicators(Plant *plant, double z[], size_t n) {
+    if (n != HELI_NEVENTS) {
+        plant_log(plant, PLANT_ERROR, "logStatusError", "GetEventIndicators: expected %d event indicators, "
+                  "got %zu.", HELI_NEVENTS, n);
+        return PLANT_ERROR;
+    }
+    heli_event_indicators(&plant->s.p, plant->s.contact, plant->s.x, plant->s.u, z);
+    return PLANT_OK;
+}
+
+PlantStatus plant_update_discrete_states(Plant *plant, int *states_changed) {
+    double before[HELI_NX];
+    memcpy(before, plant->s.x, sizeof(before));
+    /* an impact that leaves the axis resting may be followed at once by a lift-off: iterate */
+    for (int i = 0; i < 4 && apply_stops(plant, CONTACT_TOLERANCE) > 0; i++) {
+    }
+    *states_changed = memcmp(before, plant->s.x, sizeof(before)) != 0;
     return PLANT_OK;
 }
 

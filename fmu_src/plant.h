@@ -41,6 +41,7 @@ typedef struct {
     double stop_time;
     int stop_time_defined;
     double x[HELI_NX];
+    int contact[HELI_NAXES];  /* elevation, pitch: HELI_FREE or on a stop */
     double u[HELI_NU];
     HeliParams p;
     double x0[6];      /* eps0, rho0, lambda0, eps_dot0, rho_dot0, lambda_dot0 */
@@ -98,6 +99,9 @@ PlantStatus plant_set_states(Plant *plant, const double x[], size_t n);
 PlantStatus plant_get_states(Plant *plant, double x[], size_t n);
 PlantStatus plant_get_derivatives(Plant *plant, double dx[], size_t n);
 PlantStatus plant_get_nominals(Plant *plant, double nominals[], size_t n);
+PlantStatus plant_get_event_indicators(Plant *plant, double z[], size_t n);
+/* Event mode: the stops' discrete changes; *states_changed says whether x was reset. */
+PlantStatus plant_update_discrete_states(Plant *plant, int *states_changed);
 
 /* Snapshots: serialised form = header + PlantState. */
 size_t plant_serialized_size(void);

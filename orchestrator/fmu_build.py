@@ -71,6 +71,10 @@ class Model:
     def derivative_of(self, state: Variable) -> Variable:
         return next(v for v in self.variables if v.derivative == state.name)
 
+    @property
+    def event_indicators(self) -> list[Variable]:
+        return [v for v in self.variables if v.event_indicator]
+
 
 def c_name(name: str) -> str:
     """A variable name as a C identifier: der(x) -> der_x."""
@@ -124,6 +128,7 @@ def render_header(model: Model) -> str:
         f'#define HELI_INSTANTIATION_TOKEN "{model.token}"',
         f'#define HELI_TOKEN_HASH "{model.token[1:5]}"',
         f"#define HELI_N_STATES {len(model.states)}",
+        f"#define HELI_N_EVENT_INDICATORS {len(model.event_indicators)}",
         "",
         "typedef enum {",
     ]
@@ -191,7 +196,8 @@ def render_fmi2(model: Model) -> str:
     root = ET.Element("fmiModelDescription", {
         "fmiVersion": "2.0", "modelName": MODEL_IDENTIFIER, "guid": model.token,
         "description": DESCRIPTION, "generationTool": f"heli3dof {__version__}",
-        "version": __version__, "variableNamingConvention": "flat", "numberOfEventIndicators": "0"})
+        "version": __version__, "variableNamingConvention": "flat",
+        "numberOfEventIndicators": str(len(model.event_indicators))})
     capabilities = {"canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true",
                     "canNotUseMemoryManagementFunctions": "true"}
     me = ET.SubElement(root, "ModelExchange", {"modelIdentifier": MODEL_IDENTIFIER,
@@ -279,6 +285,8 @@ def render_fmi3(model: Model) -> str:
                       dependencies=deps(DERIVATIVE_DEPENDENCIES[d.name]))
     for v in _initial_unknowns(model):
         ET.SubElement(structure, "InitialUnknown", valueReference=str(v.vr))
+    for v in model.event_indicators:
+        ET.SubElement(structure, "EventIndicator", valueReference=str(v.vr))
     return _to_xml(root)
 
 

@@ -3,7 +3,8 @@
 At each controller sample `t_k = k Ts` (Gauss-Seidel, zero-order hold, no extrapolation):
 
 1. read the plant outputs `y(t_k)` (angles and rates);
-2. stop with status `diverged` if they are not finite or leave the physical range;
+2. stop with status `diverged` if they are not finite or pass the limits (a rate limit; no angle limit
+   by default: the plant's mechanical stops bound the angles);
 3. sensor: measured angles (encoder quantisation, optional noise);
 4. observer: estimate of the state and of the wind torque `w_d`, from the measured angles and
    the voltage deviations applied over the last sample;
@@ -87,7 +88,7 @@ class Loop:
     reference: Reference
     disturbances: dict[str, Signal] = field(default_factory=dict)  # "w_d", "w_p", "w_t"
     excitation: dict[str, Signal] = field(default_factory=dict)    # "V_f", "V_b": V added to the command
-    max_angle: float = math.pi / 2     # rad: |elevation| or |pitch| beyond it is a diverged run
+    max_angle: float = math.inf        # rad: |elevation|, |pitch| beyond: diverged (none: stops bound them)
     max_rate: float = 50.0             # rad/s
 
     @property

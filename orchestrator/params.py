@@ -21,6 +21,7 @@ from .variables import parameter_defaults, parameter_names
 PHYSICAL = ("g", "K_t", "M_f", "M_b", "M_w", "L_a", "L_h", "L_w")
 POSITIVE = ("K_t", "M_f", "M_b", "M_w", "L_a", "L_h", "L_w", "V_max", "step_size")
 NON_NEGATIVE = ("g", "tau_m", "b_e", "b_p", "b_t")
+STOPS = (("eps_min", "eps_max"), ("rho_min", "rho_max"))  # mechanical stops, rad (lower, upper)
 
 
 @dataclass(frozen=True)
@@ -124,3 +125,10 @@ def _check(values: Mapping[str, object], path: Path | None, prefix: str) -> None
             raise ConfigError(path, prefix + key, values[key], "a number >= 0")
     if values["model"] not in (0, 1):
         raise ConfigError(path, prefix + "model", values["model"], "0 (linear) or 1 (nonlinear)")
+    if not 0.0 <= float(values["restitution"]) < 1.0:  # type: ignore[arg-type]
+        raise ConfigError(path, prefix + "restitution", values["restitution"], "a number in [0, 1)")
+    for lower, upper in STOPS:
+        if not float(values[lower]) < float(values[upper]):  # type: ignore[arg-type]
+            raise ConfigError(path, prefix + lower, values[lower],
+                              f"a number below {upper} = {values[upper]} (rad; a stop at or beyond "
+                              "+-1000 rad is no stop)")

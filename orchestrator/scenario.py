@@ -241,6 +241,8 @@ class _Table:
         bound = f" > {gt:g}" if gt is not None else f" >= {ge:g}" if ge is not None else ""
         allowed = f"a finite number{bound}{(' ' + unit) if unit else ''}"
         v = self.raw(name, default, allowed)
+        if v is default:  # a default is valid as it is (math.inf: no limit)
+            return float(v)
         if not _is_number(v) or (gt is not None and not v > gt) or (ge is not None and not v >= ge):
             raise self.fail(name, v, allowed)
         return float(v)
@@ -334,7 +336,7 @@ def scenario_from_dict(data: dict[str, Any], file: Path | None = None) -> Scenar
     excitations = _excitations(top)
     sensor = _sensor(top.table("sensor"))
     sim = top.table("simulation")
-    max_angle = sim.number("max_angle", math.pi / 2, gt=0.0, unit="rad")
+    max_angle = sim.number("max_angle", math.inf, gt=0.0, unit="rad")
     max_rate = sim.number("max_rate", 50.0, gt=0.0, unit="rad/s")
     sim.done()
     output = _output(top.table("output"), controller.sample_time)

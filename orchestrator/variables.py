@@ -35,6 +35,7 @@ class Variable:
     max: float | None = None
     derivative: str | None = None
     state: bool = False
+    event_indicator: bool = False
 
 
 @cache

@@ -10,25 +10,24 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 
 import numpy as np
-from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
+from orchestrator.monolithic import integrate
 from orchestrator.params import elevation_inertia, hover_voltage, pitch_inertia
-from orchestrator.plant_equations import derivatives, initial_state
+from orchestrator.plant_equations import FREE, apply_stops, initial_state
 
 Inputs = Callable[[float], np.ndarray]  # u(t_k) = [V_f, V_b, w_d, w_p, w_t], held over a step
 
 
 def zoh_reference(p: Mapping[str, float], times: np.ndarray, inputs: Inputs) -> np.ndarray:
-    """States at `times` with inputs held from each time to the next (DOP853, rtol 1e-12)."""
-    x = initial_state(p, inputs(times[0]))
+    """States at `times` with inputs held from each time to the next (DOP853, rtol 1e-12, the
+    mechanical stops located by solve_ivp's events)."""
+    x, contact = initial_state(p, inputs(times[0])), (FREE, FREE)
+    x, contact, _ = apply_stops(x, inputs(times[0]), p, contact)
     out = np.empty((len(times), x.size))
     out[0] = x
     for k in range(len(times) - 1):
-        u = inputs(times[k])
-        sol = solve_ivp(lambda _t, y, u=u: derivatives(y, u, p), (times[k], times[k + 1]), x,
-                        method="DOP853", rtol=1e-12, atol=1e-13)
-        x = sol.y[:, -1]
+        x, contact, _ = integrate(p, x, contact, inputs(times[k]), times[k], times[k + 1], atol=1e-13)
         out[k + 1] = x
     return out
 

@@ -140,13 +140,14 @@ figures = false
 def test_failing_runs_are_recorded_and_the_rest_is_right(tmp_path: Path) -> None:
     study = load_study(study_file(tmp_path, FAILING, "failing"))
     outcome = run_batch(study, tmp_path, workers=2, progress=False)
-    assert outcome.statuses == {"ok": 1, "diverged": 1, "error": 2} and outcome.failed == 2
+    assert outcome.statuses == {"ok": 2, "error": 2} and outcome.failed == 2
     table = {(r["plant.overrides.K_t"], r["plant.fmu"]): r for r in rows(tmp_path, "failing")}
     missing = table[("0.1188", "no/such/plant.fmu")]
     assert missing["status"] == "error" and "plant.fmu" in missing["message"]
     assert missing["elevation_dip"] == ""
     weak = table[("0.01", "builtin")]
-    assert weak["status"] == "diverged" and weak["message"].startswith("diverged at t =")
+    # too weak to hover: the arm falls onto its stop and lies there (finite, so not diverged)
+    assert weak["status"] == "ok" and float(weak["t_end"]) == 2.0
     good = table[("0.1188", "builtin")]
     direct = compute_metrics(run_scenario(study.scenario(study.run(0)))).to_dict()
     for name in ("elevation_dip", "peak_voltage", "final_w_d_est", "t_end"):
@@ -210,7 +211,7 @@ def test_an_exception_in_a_run_is_recorded(tmp_path: Path, monkeypatch: pytest.M
                                                             '"compensation.mode" = ["off", "exact"]'), "bug"))
     outcome = run_batch(study, tmp_path, workers=0, progress=False)
     table = rows(tmp_path, "failing")
-    assert outcome.statuses == {"exception": 2, "ok": 1, "diverged": 1}
+    assert outcome.statuses == {"exception": 2, "ok": 2}
     messages = [r["message"] for r in table if r["compensation.mode"] == "off"]
     assert messages == ["RuntimeError: a bug in the blocks"] * 2
 
@@ -337,7 +338,7 @@ def test_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
     path = study_file(tmp_path, FAILING, "failing")
     code = batch_main(parser.parse_args([str(path), "--workers", "0", "--out", str(tmp_path), "--quiet"]))
     out = capsys.readouterr().out
-    assert code == 1 and "4 runs (1 diverged, 2 error, 1 ok)" in out and "summary:" in out
+    assert code == 1 and "4 runs (2 error, 2 ok)" in out and "summary:" in out
     with pytest.raises(Heli3DoFError, match="only with --backend dask"):
         batch_main(parser.parse_args([str(path), "--scheduler", "tcp://127.0.0.1:1"]))
     monkeypatch.setitem(sys.modules, "distributed", None)  # the optional extra is not installed

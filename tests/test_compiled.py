@@ -173,7 +173,9 @@ def test_failing_and_diverging_runs_leave_the_others_alone() -> None:
     unstable = make_loop(stop_time=4.0)
     unstable.servo = LQServo(dataclasses.replace(unstable.servo.design, K_d=-unstable.servo.design.K_d), 0.02)
     big = make_loop(stop_time=4.0, torque=1e308)  # a torque that overflows the plant's state
-    results = run_loops([fmu(name="g"), fmu(name="u"), fmu(name="b")], [good, unstable, big])
+    unstable.max_angle = math.pi / 2
+    no_stops = {"eps_min": -1000.0, "eps_max": 1000.0, "rho_min": -1000.0, "rho_max": 1000.0}
+    results = run_loops([fmu(name="g"), fmu(no_stops, name="u"), fmu(name="b")], [good, unstable, big])
     reference = run_loop(fmu(name="r"), make_loop(stop_time=4.0))
     assert results[0].status == "ok"
     assert np.array_equal(results[0].data, reference.data)

@@ -34,8 +34,10 @@ from orchestrator.scenario import load_scenario, run_scenario
 NOMINAL = load_parameter_set("nominal")
 #: The "rig": every group moved off the prior (heavier thrust, counterweight, unequal rotors,
 #: friction on all three axes).
+# The fit's model has no mechanical stops: the rig of these logs has its pitch stops out of reach
+# (the release's overshoot would touch the 0.5585 rad stop by 0.1 mrad with these masses).
 TRUE = NOMINAL.with_overrides({"K_t": 0.125, "M_w": 1.95, "M_f": 0.74, "M_b": 0.70, "b_e": 0.3, "b_p": 0.01,
-                               "b_t": 0.2}, name="rig")
+                               "b_t": 0.2, "rho_min": -1000.0, "rho_max": 1000.0}, name="rig")
 TRUE_GROUPS = groups_of(TRUE.values)
 STEPS = SCENARIOS / "identify-steps.toml"
 RELEASE = SCENARIOS / "identify-release.toml"

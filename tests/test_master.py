@@ -4,6 +4,7 @@ the paper's experiment: estimate, dip with and without compensation, divergence 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -39,9 +40,12 @@ def paper_loop(mode: str, stop_time: float = 8.0, quantise: bool = True, torque:
         disturbances={"w_d": step_signal(ONSET, torque)})
 
 
-def run_fmu(version: int, loop: Loop) -> Result:
+NO_STOPS = {"eps_min": -1000.0, "eps_max": 1000.0, "rho_min": -1000.0, "rho_max": 1000.0}
+
+
+def run_fmu(version: int, loop: Loop, params: dict[str, float] | None = None) -> Result:
     hover = [P.u0, P.u0, 0.0, 0.0, 0.0]
-    with FMUPlant(resolve_fmu("builtin" if version == 2 else "builtin-fmi3"), P.values,
+    with FMUPlant(resolve_fmu("builtin" if version == 2 else "builtin-fmi3"), {**P.values, **(params or {})},
                   initial_inputs=hover) as plant:
         return run_loop(plant, loop)
 
@@ -91,16 +95,30 @@ def test_clay_mass_is_the_papers_torque() -> None:
 
 
 def test_destabilising_gain_stops_as_diverged() -> None:
+    """Without the stops the angles run away: a diverged run, cut at its first sample out of range."""
     loop = paper_loop("off", stop_time=20.0, quantise=False)
     servo = loop.servo
     bad = dataclasses.replace(servo.design, K_d=-servo.design.K_d)
     loop.servo = LQServo(bad)
-    r = run_fmu(2, loop)
+    loop.max_angle = math.pi / 2
+    r = run_fmu(2, loop, NO_STOPS)
     assert r.status == "diverged"
     assert "diverged at t =" in r.message
     assert np.isfinite(r.data).all()
     assert 0.0 < r.t_end < 20.0
     assert np.abs(r["elevation"]).max() <= loop.max_angle
+
+
+def test_destabilising_gain_with_the_stops_is_not_diverged() -> None:
+    """With the stops the same gain drives the arm onto them: finite outputs, so not diverged;
+    the angles stay within the stops."""
+    loop = paper_loop("off", stop_time=20.0, quantise=False)
+    loop.servo = LQServo(dataclasses.replace(loop.servo.design, K_d=-loop.servo.design.K_d))
+    r = run_fmu(2, loop)
+    assert r.status == "ok" and np.isfinite(r.data).all()
+    assert P["eps_min"] <= r["elevation"].min() and r["elevation"].max() <= P["eps_max"]
+    assert P["rho_min"] <= r["pitch"].min() and r["pitch"].max() <= P["rho_max"]
+    assert min(abs(r["elevation"] - P["eps_min"]).min(), abs(r["elevation"] - P["eps_max"]).min()) == 0.0
 
 
 def test_reset_loop_repeats_bitwise() -> None:
