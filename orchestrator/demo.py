@@ -29,7 +29,7 @@ MODES = ("off", "eq14", "exact")
 LABELS = {"off": "no compensation", "eq14": "paper Eq. (14)", "exact": "exact compensation"}
 PAPER = tuple(f"paper-{m}" for m in MODES)
 CLAY = tuple(f"clay-{m}" for m in MODES)
-TRACKING = ("elevation-step", "travel-step")
+TRACKING = ("elevation-step", "travel-step", "takeoff")
 #: The target: dip with exact compensation <= DIP_RATIO x dip without.
 DIP_RATIO = 0.5
 #: The target: final estimate within 1 % of the applied torque.

@@ -90,6 +90,9 @@ class Loop:
     excitation: dict[str, Signal] = field(default_factory=dict)    # "V_f", "V_b": V added to the command
     max_angle: float = math.inf        # rad: |elevation|, |pitch| beyond: diverged (none: stops bound them)
     max_rate: float = 50.0             # rad/s
+    # rad: while the measured elevation is at or below it (the arm on its lower stop), the servo's
+    # integrators hold (conditional integration, no windup on the stop); -inf: always integrate
+    integrator_hold_below: float = -math.inf
 
     @property
     def n_samples(self) -> int:
@@ -228,6 +231,11 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
         meas0 = q * np.floor((Y[:, :3] + q / 2.0) / q) if quantised else Y[:, :3].copy()  # as per sample
         W[:, L.xc + 3:L.xc + 6] = meas0
 
+    hold_below = per_run(np.array([lp.integrator_hold_below for lp in loops]))
+    holding = bool(np.isfinite(hold_below).any())
+    g_now, g_next = (per_run(W[:, L.g:L.g + 2]), per_run(W[:, L.out + L.nc:L.cmd]))
+    q_e = q_k[..., 0]
+
     kept = np.unique(np.r_[np.arange(0, n, record_every), n - 1])
     data = np.zeros((R, len(kept), L.width))  # per run contiguous
     slot_array = np.full(n, -1)
@@ -264,6 +272,9 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
         # observer or derivative filter, servo, compensation: one product; then the amplifier limit
         EXO[...] = exo[k]
         matmul(S_mm, FT, out=OUT_mm)
+        if holding:  # the arm on its stop: the integrators keep their value
+            on_stop = C[..., 0] * q_e <= hold_below
+            g_next[...] = np.where(on_stop[..., None] if R > 1 else on_stop, g_now, g_next)
         XG[...] = XG_next
         clip(CMD, lo, hi, out=V)
         j = slot[k]

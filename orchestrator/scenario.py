@@ -91,6 +91,7 @@ class ControllerSpec:
     Q: tuple[tuple[float, ...], ...]       # 8x8
     R: tuple[tuple[float, ...], ...]       # 2x2
     derivative_time_constant: float        # s, used without the observer
+    hold_integrators_on_stop: bool = False  # conditional integration while the arm rests on its stop
 
 
 @dataclass(frozen=True)
@@ -446,8 +447,9 @@ def _controller(d: _Table, c: _Table, plant: PlantSpec, plant_table: _Table, her
     Q = _weights(c, "Q", 8, DEFAULT_Q, definite=False)
     R = _weights(c, "R", 2, DEFAULT_R, definite=True)
     tau = c.number("derivative_time_constant", 0.01, gt=0.0, unit="s")
+    hold = c.boolean("hold_integrators_on_stop", False)
     c.done()
-    return ControllerSpec(design_set, allow_negative, ts, method, Q, R, tau)
+    return ControllerSpec(design_set, allow_negative, ts, method, Q, R, tau, hold)
 
 
 def _poles(t: _Table) -> tuple[complex, ...]:
@@ -729,7 +731,18 @@ def build_loop(scenario: Scenario) -> Loop:
         reference=Reference(signal(scenario.elevation, scenario.stop_time),
                             signal(scenario.travel, scenario.stop_time)),
         disturbances=disturbances, excitation=excitation, max_angle=scenario.max_angle,
-        max_rate=scenario.max_rate)
+        max_rate=scenario.max_rate, integrator_hold_below=_hold_below(scenario))
+
+
+def _hold_below(scenario: Scenario) -> float:
+    """The measured elevation (rad) at or below which the integrators hold: the design set's lower
+    stop plus one encoder count (the reading of an arm resting on it), or -inf."""
+    c = scenario.controller
+    if not c.hold_integrators_on_stop:
+        return -math.inf
+    s = scenario.sensor
+    count = 2.0 * math.pi / s.counts[0] if s.quantise else 0.0
+    return float(c.design_parameters["eps_min"]) + count
 
 
 def run_scenario(scenario: Scenario) -> Result:

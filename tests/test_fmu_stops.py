@@ -149,3 +149,153 @@ def test_paper_experiment_unchanged_bitwise() -> None:
     result = run_scenario(load_scenario(SCENARIOS / "paper-off.toml"))
     digests = tuple(hashlib.sha256(result[name].tobytes()).hexdigest() for name in ("elevation", "pitch"))
     assert digests == BEFORE_STOPS["paper-off"]
+
+
+# ---- Model Exchange -----------------------------------------------------------------------------
+
+def test_drop_me_fmpy_cvode_matches_event_location(fmus: dict[int, str], version: int) -> None:
+    """fmpy's simulate_fmu (CVode, rtol 1e-10, root finding on the event indicators): the same
+    events within the solver's tolerance, never below the stop, resting exactly on it."""
+    from fmpy import simulate_fmu
+
+    messages: list[str] = []
+
+    def logger(*args: object) -> None:
+        text = args[-1]
+        messages.append(text.decode() if isinstance(text, bytes) else str(text))
+
+    res = simulate_fmu(fmus[version], fmi_type="ModelExchange", solver="CVode", relative_tolerance=1e-10,
+                       stop_time=DROP_TIME, output_interval=0.01, debug_logging=True, logger=logger,
+                       output=["elevation", "elevation_rate"])
+    _, ref_events = reference(P, initial_state(P, np.zeros(5)), np.zeros(5), np.array([0.0, DROP_TIME]))
+    events = [StopEvent(float(m[1]), 0, m[4], float(m[5]), float(m[6]))
+              for m in (EVENT.search(text) for text in messages) if m]
+    assert [e.kind for e in events] == [e.kind for e in ref_events]
+    for a, b in zip(events, ref_events, strict=True):
+        assert abs(a.time - b.time) < 1e-6 and abs(a.rate_after - b.rate_after) < 1e-6, (a, b)
+    assert res["elevation"].min() >= P["eps_min"] - 1e-12
+    rest = res["time"] > ref_events[-1].time + 1e-3
+    assert (res["elevation"][rest] == P["eps_min"]).all() and (res["elevation_rate"][rest] == 0.0).all()
+
+
+class EventLoop:
+    """A hand-written Model Exchange importer: RK4 at a fixed step on fmi*GetDerivatives, a sign
+    change of any event indicator located by bisection on the step (restarting from the saved
+    states), then Event Mode and the event iteration of the standard."""
+
+    def __init__(self, h, nx: int = 8, nz: int = 8) -> None:  # noqa: ANN001
+        from ctypes import POINTER, c_double
+
+        self.h, self.fmu, self.v2 = h, h.fmu, h.version == 2
+        self.x, self.dx, self.z = np.zeros(nx), np.zeros(nx), np.zeros(nz)
+        self._p = {k: a.ctypes.data_as(POINTER(c_double)) for k, a in
+                   (("x", self.x), ("dx", self.dx), ("z", self.z))}
+        self.nx, self.nz = nx, nz
+        self.event_iterations = 0
+
+    def event_update(self) -> None:
+        while True:
+            self.event_iterations += 1
+            again = (self.fmu.newDiscreteStates() if self.v2 else self.fmu.updateDiscreteStates())[0]
+            if not again:
+                break
+        self.fmu.enterContinuousTimeMode()
+
+    def derivative(self, t: float, x: np.ndarray) -> np.ndarray:
+        self.fmu.setTime(t)
+        self.x[:] = x
+        self.fmu.setContinuousStates(self._p["x"], self.nx)
+        get = self.fmu.getDerivatives if self.v2 else self.fmu.getContinuousStateDerivatives
+        get(self._p["dx"], self.nx)
+        return self.dx.copy()
+
+    def rk4(self, t: float, x: np.ndarray, h: float) -> np.ndarray:
+        k1 = self.derivative(t, x)
+        k2 = self.derivative(t + h / 2, x + h / 2 * k1)
+        k3 = self.derivative(t + h / 2, x + h / 2 * k2)
+        k4 = self.derivative(t + h, x + h * k3)
+        return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    def indicators(self, t: float, x: np.ndarray) -> np.ndarray:
+        self.derivative(t, x)
+        self.fmu.getEventIndicators(self._p["z"], self.nz)
+        return self.z.copy()
+
+    def states(self) -> np.ndarray:
+        self.fmu.getContinuousStates(self._p["x"], self.nx)
+        return self.x.copy()
+
+    def run(self, stop: float, step: float) -> list[np.ndarray]:
+        self.event_update()  # the event iteration after initialisation
+        t, x, out = 0.0, self.states(), []
+        while t < stop - 1e-12:
+            z0 = self.indicators(t, x)
+            x1 = self.rk4(t, x, step)
+            if ((z0 > 0) == (self.indicators(t + step, x1) > 0)).all():
+                t, x = t + step, x1
+            else:
+                lo, hi = 0.0, step
+                while hi - lo > 1e-13:
+                    mid = (lo + hi) / 2
+                    same = (z0 > 0) == (self.indicators(t + mid, self.rk4(t, x, mid)) > 0)
+                    lo, hi = (mid, hi) if same.all() else (lo, mid)
+                t, x = t + hi, self.rk4(t, x, hi)
+                self.derivative(t, x)
+                self.fmu.enterEventMode()
+                self.event_update()
+                x = self.states()
+            out.append(np.r_[t, x[:6]])
+        return out
+
+
+def test_drop_me_hand_written_event_loop(open_plant, version: int) -> None:
+    """The hand-written importer at 1 ms: the reference's events to 1e-8 s, on the stop exactly."""
+    h = open_plant(version, "me")
+    h.fmu.setDebugLogging(True, [])
+    h.initialize({})
+    out = np.array(EventLoop(h).run(DROP_TIME, 1e-3))
+    _, ref_events = reference(P, initial_state(P, np.zeros(5)), np.zeros(5), np.array([0.0, DROP_TIME]))
+    assert_same_events(fmu_events(h), ref_events)
+    assert out[:, 1].min() >= P["eps_min"] - 1e-12
+    rest = out[:, 0] > ref_events[-1].time
+    assert (out[rest, 1] == P["eps_min"]).all() and (out[rest, 4] == 0.0).all()
+
+
+def test_me_amplifier_kinks_are_event_indicators(open_plant, version: int) -> None:
+    """The four amplifier-limit indicators change sign where a voltage passes +-V_max."""
+    h = open_plant(version, "me")
+    h.initialize({"V_f": 30.0, "V_b": -30.0})
+    loop = EventLoop(h)
+    loop.event_update()
+    z = loop.indicators(0.0, loop.states())
+    v_max = P["V_max"]
+    assert z[4:] == pytest.approx([v_max - 30.0, 30.0 + v_max, v_max + 30.0, -30.0 + v_max])
+
+
+# ---- take-off: the servo lifts the arm off the table ------------------------------------------
+
+def test_takeoff_lifts_off_and_flies_the_travel_manoeuvre() -> None:
+    r = run_scenario(load_scenario(SCENARIOS / "takeoff.toml"))
+    e, t = r["elevation"], r["time"]
+    assert r.status == "ok" and e[0] == P["eps_min"] and e.min() >= P["eps_min"]
+    assert t[e > P["eps_min"]][0] < 0.1  # off the stop at once
+    assert abs(e[t > 8.0]).max() < 0.02  # hovering (the slow integrator poles settle the rest)
+    assert abs(r["travel"][-1] - 1.0) < 0.2
+
+
+def test_integrators_hold_while_the_arm_rests_on_its_stop() -> None:
+    """Motors too weak to lift (V_max = 2 V): with conditional integration the command stays put;
+    without it the integrators wind up against the table (the command ramps)."""
+    import dataclasses
+
+    scenario = load_scenario(SCENARIOS / "takeoff.toml")
+    weak = dataclasses.replace(scenario.plant,
+                               parameters=scenario.plant.parameters.with_overrides({"V_max": 2.0}))
+    ramp = {}
+    for hold in (True, False):
+        run = dataclasses.replace(scenario, stop_time=6.0, plant=weak, controller=dataclasses.replace(
+            scenario.controller, hold_integrators_on_stop=hold))
+        r = run_scenario(run)
+        assert (r["elevation"] == P["eps_min"]).all()
+        ramp[hold] = r["V_f_cmd"][6000] - r["V_f_cmd"][3000]
+    assert abs(ramp[True]) < 1e-6 and ramp[False] > 10.0

@@ -65,7 +65,7 @@ def test_minimal_file_takes_the_defaults(tmp_path: Path):
     assert s.name == "tiny" and s.description == "" and s.compensation == "exact"
     assert s.controller.method == "riccati" and s.controller.sample_time == 1e-3
     assert s.elevation.type == "constant" and s.elevation.value == 0.0 and s.disturbances == ()
-    assert s.max_angle == pytest.approx(math.pi / 2) and s.max_rate == 50.0
+    assert s.max_angle == math.inf and s.max_rate == 50.0  # no angle limit: the stops bound the angles
     assert s.output.formats == ("csv", "mat", "json", "png") and s.output.every == 1
 
 
