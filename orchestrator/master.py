@@ -93,6 +93,7 @@ class Loop:
     # rad: while the measured elevation is at or below it (the arm on its lower stop), the servo's
     # integrators hold (conditional integration, no windup on the stop); -inf: always integrate
     integrator_hold_below: float = -math.inf
+    motors_off_at: float = math.inf    # s: from the first sample at or after it, both motors get 0 V
 
     @property
     def n_samples(self) -> int:
@@ -235,6 +236,10 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
     holding = bool(np.isfinite(hold_below).any())
     g_now, g_next = (per_run(W[:, L.g:L.g + 2]), per_run(W[:, L.out + L.nc:L.cmd]))
     q_e = q_k[..., 0]
+    # motors cut: from this sample on, the amplifier outputs 0 V (per run; n = never)
+    off_sample = per_run(np.array([n if not math.isfinite(lp.motors_off_at)
+                                   else int(math.ceil(lp.motors_off_at / Ts - 1e-9)) for lp in loops]))
+    cutting = bool((off_sample < n).any())
 
     kept = np.unique(np.r_[np.arange(0, n, record_every), n - 1])
     data = np.zeros((R, len(kept), L.width))  # per run contiguous
@@ -277,6 +282,8 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
             g_next[...] = np.where(on_stop[..., None] if R > 1 else on_stop, g_now, g_next)
         XG[...] = XG_next
         clip(CMD, lo, hi, out=V)
+        if cutting:
+            V[...] = np.where((k >= off_sample)[..., None] if R > 1 else k >= off_sample, 0.0, V)
         j = slot[k]
         if j >= 0:
             data[:, j] = W

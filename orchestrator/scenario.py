@@ -92,6 +92,7 @@ class ControllerSpec:
     R: tuple[tuple[float, ...], ...]       # 2x2
     derivative_time_constant: float        # s, used without the observer
     hold_integrators_on_stop: bool = False  # conditional integration while the arm rests on its stop
+    motors_off_at: float = math.inf         # s: the motors are cut (0 V) from this time on
 
 
 @dataclass(frozen=True)
@@ -448,8 +449,9 @@ def _controller(d: _Table, c: _Table, plant: PlantSpec, plant_table: _Table, her
     R = _weights(c, "R", 2, DEFAULT_R, definite=True)
     tau = c.number("derivative_time_constant", 0.01, gt=0.0, unit="s")
     hold = c.boolean("hold_integrators_on_stop", False)
+    off = c.number("motors_off_at", math.inf, ge=0.0, unit="s")
     c.done()
-    return ControllerSpec(design_set, allow_negative, ts, method, Q, R, tau, hold)
+    return ControllerSpec(design_set, allow_negative, ts, method, Q, R, tau, hold, off)
 
 
 def _poles(t: _Table) -> tuple[complex, ...]:
@@ -731,7 +733,8 @@ def build_loop(scenario: Scenario) -> Loop:
         reference=Reference(signal(scenario.elevation, scenario.stop_time),
                             signal(scenario.travel, scenario.stop_time)),
         disturbances=disturbances, excitation=excitation, max_angle=scenario.max_angle,
-        max_rate=scenario.max_rate, integrator_hold_below=_hold_below(scenario))
+        max_rate=scenario.max_rate, integrator_hold_below=_hold_below(scenario),
+        motors_off_at=c.motors_off_at)
 
 
 def _hold_below(scenario: Scenario) -> float:

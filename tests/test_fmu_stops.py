@@ -14,11 +14,13 @@ import re
 import numpy as np
 import pytest
 
-from orchestrator.monolithic import StopEvent, integrate
+from orchestrator.master import Result, run_loop
+from orchestrator.monolithic import ScipyPlant, StopEvent, integrate
 from orchestrator.params import load_parameter_set
 from orchestrator.paths import SCENARIOS
+from orchestrator.plant import FMUPlant, resolve_fmu
 from orchestrator.plant_equations import FREE, initial_state
-from orchestrator.scenario import load_scenario, run_scenario
+from orchestrator.scenario import build_loop, load_scenario, run_scenario
 
 EVENT = re.compile(r"stop event at t = (\S+) s: (elevation|pitch) (lower|upper) stop, (\S+), "
                    r"rate (\S+) -> (\S+) rad/s")
@@ -299,3 +301,40 @@ def test_integrators_hold_while_the_arm_rests_on_its_stop() -> None:
         assert (r["elevation"] == P["eps_min"]).all()
         ramp[hold] = r["V_f_cmd"][6000] - r["V_f_cmd"][3000]
     assert abs(ramp[True]) < 1e-6 and ramp[False] > 10.0
+
+
+# ---- the closed loop against the monolithic reference --------------------------------------------
+
+def closed_loop(name: str, stop_time: float | None = None) -> tuple[Result, list[StopEvent], Result,
+                                                                    list[StopEvent]]:
+    """A scenario through the master with the FMU and with the monolithic reference (ScipyPlant):
+    both results and both event lists."""
+    import dataclasses
+
+    scenario = load_scenario(SCENARIOS / f"{name}.toml")
+    if stop_time is not None:
+        scenario = dataclasses.replace(scenario, stop_time=stop_time)
+    params = scenario.plant.parameters
+    hover = [params.u0, params.u0, 0.0, 0.0, 0.0]
+    with FMUPlant(resolve_fmu("builtin"), params.values, initial_inputs=hover) as plant:
+        plant.fmu.setDebugLogging(True, [])
+        plant.reset()
+        fmu = run_loop(plant, build_loop(scenario))
+        events = [StopEvent(float(m[1]), 0 if m[2] == "elevation" else 1, m[4], float(m[5]), float(m[6]))
+                  for m in (EVENT.search(text) for text in plant.messages) if m]
+    reference_plant = ScipyPlant(params.values, np.array(hover))
+    ref = run_loop(reference_plant, build_loop(scenario))
+    return fmu, events, ref, reference_plant.events
+
+
+@pytest.mark.parametrize("name,stop_time", [("drop", None), ("takeoff", 12.0)])
+def test_scenario_matches_the_monolithic_reference(name: str, stop_time: float | None) -> None:
+    """drop.toml and takeoff.toml: the FMU's events to 1e-8 s and rates to 1e-8 rad/s of the
+    reference's event location, the angles to 1e-8 rad at every sample."""
+    fmu, events, ref, ref_events = closed_loop(name, stop_time)
+    assert fmu.status == ref.status == "ok"
+    assert len(ref_events) >= (6 if name == "drop" else 0)  # take-off: off the stop at the first step
+    assert_same_events(events, ref_events)
+    for signal in ("elevation", "pitch", "travel"):
+        assert np.abs(fmu[signal] - ref[signal]).max() < 1e-8, signal
+    assert fmu["elevation"].min() >= P["eps_min"] - 1e-12
