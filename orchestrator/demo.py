@@ -21,7 +21,7 @@ from pathlib import Path
 from .master import Result
 from .metrics import Metrics, compute_metrics
 from .paths import SCENARIOS
-from .plots import plot_elevations, plot_estimates, plot_front_voltage
+from .plots import plot_elevations, plot_estimates, plot_front_voltage, plot_run
 from .results_io import atomic_file, write_json, write_scenario_run
 from .scenario import load_scenario, run_scenario
 
@@ -105,6 +105,8 @@ def run_demo(out: Path, scenarios: Path = SCENARIOS) -> bool:
                         "Elevation with and without compensation, clay mass (paper Fig. 6)"),
         plot_front_voltage(series(CLAY), out / "fig7-front-voltage-clay.png",
                            "Front motor voltage, clay mass (paper Fig. 7)"),
+        plot_run(runs["takeoff"][0], out / "fig8-takeoff.png",
+                 "Take-off from the lower elevation stop, then a 1 rad travel manoeuvre"),
     ]
 
     print()

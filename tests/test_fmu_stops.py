@@ -338,3 +338,19 @@ def test_scenario_matches_the_monolithic_reference(name: str, stop_time: float |
     for signal in ("elevation", "pitch", "travel"):
         assert np.abs(fmu[signal] - ref[signal]).max() < 1e-8, signal
     assert fmu["elevation"].min() >= P["eps_min"] - 1e-12
+
+
+def test_mismatch_sample_too_weak_to_fly_lies_on_its_stop() -> None:
+    """The study's -90 % thrust sample: the arm falls onto the table and lies there (ok, not
+    diverged); the -50 % sample still hovers off the stop."""
+    from orchestrator.study import load_study
+
+    study = load_study(SCENARIOS / "studies" / "mismatch-stops.toml")
+    for spec in study.runs():
+        k_t = float(spec.inputs["plant.overrides.K_t"])
+        r = run_scenario(study.scenario(spec))
+        assert r.status == "ok" and np.isfinite(r.data).all()
+        if k_t < 0.02:
+            assert r["elevation"].min() == P["eps_min"] and r["elevation"][-1] == P["eps_min"]
+        else:
+            assert r["elevation"].min() > P["eps_min"] + 0.3
