@@ -63,7 +63,7 @@ static double held(int contact, double accel) {
     return accel;
 }
 
-static void nonlinear_accelerations(const HeliParams *p, const int contact[HELI_NAXES],
+static inline void nonlinear_accelerations(const HeliParams *p, const int contact[HELI_NAXES],
                                     const double x[HELI_NX], const double u[HELI_NU], double acc[3],
                                     double free[HELI_NAXES]) {
     double T_f, T_b;
@@ -284,12 +284,24 @@ int heli_apply_stops(const HeliParams *p, int contact[HELI_NAXES], double x[HELI
     return changed;
 }
 
-/* Whether a stop indicator that was >= 0 at z0 is < 0 after an RK4 step of length tau. */
+/* Whether a stop indicator that was >= 0 at z0 is < 0 after an RK4 step of length tau. A free
+ * axis's indicators are its distances to the stops: compared directly, without the rest. */
 static int crossed(const HeliParams *p, const int contact[HELI_NAXES], const double x0[HELI_NX],
                    const double u[HELI_NU], const double z0[HELI_NEVENTS], double tau, double x[HELI_NX]) {
     double z[HELI_NEVENTS];
     memcpy(x, x0, sizeof(double) * HELI_NX);
     heli_rk4_step(p, contact, x, u, tau);
+    if (contact[0] == HELI_FREE && contact[1] == HELI_FREE) {
+        for (int a = 0; a < HELI_NAXES; a++) {
+            double lower, upper;
+            axis_stops(p, a, &lower, &upper);
+            if ((has_lower(lower) && z0[2 * a] >= 0.0 && x[a] < lower) ||
+                (has_upper(upper) && z0[2 * a + 1] >= 0.0 && x[a] > upper)) {
+                return 1;
+            }
+        }
+        return 0;
+    }
     heli_event_indicators(p, contact, x, u, z);
     for (int i = 0; i < 2 * HELI_NAXES; i++) {
         if (z0[i] >= 0.0 && z[i] < 0.0) return 1;
@@ -308,7 +320,11 @@ int heli_rk4_step_events(const HeliParams *p, int contact[HELI_NAXES], double x[
     }
     for (;;) {
         double lo = 0.0, hi = left;
-        heli_event_indicators(p, contact, x, u, z0);
+        if (contact[0] == HELI_FREE && contact[1] == HELI_FREE) {
+            for (int i = 0; i < HELI_NEVENTS; i++) z0[i] = 1.0;  /* free: within the stops (crossed) */
+        } else {
+            heli_event_indicators(p, contact, x, u, z0);
+        }
         if (!crossed(p, contact, x, u, z0, left, x1)) {
             memcpy(x, x1, sizeof(x1));
             return events;
