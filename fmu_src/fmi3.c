@@ -127,9 +127,9 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                                          fmi3InstanceEnvironment instanceEnvironment,
                                          fmi3LogMessageCallback logMessage,
                                          fmi3IntermediateUpdateCallback intermediateUpdate) {
+    fmi3Instance instance;
     (void)resourcePath;
     (void)visible;
-    (void)earlyReturnAllowed;
     (void)requiredIntermediateVariables;
     (void)nRequiredIntermediateVariables;
     (void)intermediateUpdate;
@@ -141,8 +141,10 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
         }
         return NULL;
     }
-    return instantiate("fmi3InstantiateCoSimulation", PLANT_CO_SIMULATION, instanceName,
-                       instantiationToken, loggingOn, instanceEnvironment, logMessage);
+    instance = instantiate("fmi3InstantiateCoSimulation", PLANT_CO_SIMULATION, instanceName,
+                           instantiationToken, loggingOn, instanceEnvironment, logMessage);
+    if (instance) PLANT(instance)->early_return_allowed = earlyReturnAllowed ? 1 : 0;
+    return instance;
 }
 
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
@@ -692,7 +694,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     status = plant_do_step(PLANT(instance), "fmi3DoStep", currentCommunicationPoint, communicationStepSize);
     if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
-    if (earlyReturn) *earlyReturn = fmi3False;
+    if (earlyReturn) *earlyReturn = PLANT(instance)->returned_early ? fmi3True : fmi3False;
     if (lastSuccessfulTime) *lastSuccessfulTime = PLANT(instance)->s.time;
     return to_fmi3(status);
 }

@@ -311,9 +311,10 @@ static int crossed(const HeliParams *p, const int contact[HELI_NAXES], const dou
 
 int heli_rk4_step_events(const HeliParams *p, int contact[HELI_NAXES], double x[HELI_NX],
                          const double u[HELI_NU], double t, double h, HeliEventFunction *on_event,
-                         void *context) {
+                         void *context, double *early) {
     double left = h, x1[HELI_NX], z0[HELI_NEVENTS];
     int events = 0;
+    if (early) *early = h;
     if (p->model == HELI_LINEAR) {
         heli_rk4_step(p, contact, x, u, h);
         return 0;
@@ -345,6 +346,10 @@ int heli_rk4_step_events(const HeliParams *p, int contact[HELI_NAXES], double x[
         }
         if (++events > HELI_MAX_EVENTS_PER_STEP) return -1;
         if (hi >= left) return events;
+        if (early) {
+            *early = (h - left) + hi;
+            return events;
+        }
         left -= hi;
     }
 }

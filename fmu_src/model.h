@@ -108,12 +108,14 @@ int heli_apply_stops(const HeliParams *p, int contact[HELI_NAXES], double x[HELI
 /* An RK4 step of size h from time t that stops at every stop event on the way: the instant is
  * found by bisection on the step length (to HELI_EVENT_TIME_TOL s), the step is taken to it,
  * the stops' changes applied (on_event is told), and the step resumes for what is left.
- * Returns the number of events, or -1 after more than HELI_MAX_EVENTS_PER_STEP of them. */
+ * With `early` not NULL the step ends right after the first event instead, and *early is the
+ * length integrated (h when there was none). Returns the number of events, or -1 after more
+ * than HELI_MAX_EVENTS_PER_STEP of them. */
 #define HELI_EVENT_TIME_TOL 1e-13
 #define HELI_MAX_EVENTS_PER_STEP 1000
 int heli_rk4_step_events(const HeliParams *p, int contact[HELI_NAXES], double x[HELI_NX],
                          const double u[HELI_NU], double t, double h, HeliEventFunction *on_event,
-                         void *context);
+                         void *context, double *early);
 
 /* The linear model as dx/dt = F x + G z with z = heli_linear_inputs(u). */
 void heli_linear_system(const HeliParams *p, double F[HELI_NX][HELI_NX], double G[HELI_NX][HELI_NZ]);

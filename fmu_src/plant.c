@@ -396,6 +396,7 @@ PlantStatus plant_do_step(Plant *plant, const char *function, double t, double h
                   function, t, s->time);
         return PLANT_ERROR;
     }
+    plant->returned_early = 0;
     if (s->stop_time_defined && t + h > s->stop_time + tolerance) {
         plant_log(plant, PLANT_ERROR, "logStatusError",
                   "%s: the step to %.17g goes past the stop time %.17g.", function, t + h, s->stop_time);
@@ -421,15 +422,24 @@ PlantStatus plant_do_step(Plant *plant, const char *function, double t, double h
         const double steps = ceil(ratio - 1e-9 * ratio);
         const long n = steps < 1.0 ? 1 : (long)steps;
         const double dt = h / (double)n;
+        double done = dt;
         apply_stops(plant, 0.0);  /* new inputs may lift an axis off its stop */
         for (long k = 0; k < n; k++) {
-            if (heli_rk4_step_events(&s->p, s->contact, s->x, s->u, t + (double)k * dt, dt, log_stop_event,
-                                     plant) < 0) {
+            const int events = heli_rk4_step_events(&s->p, s->contact, s->x, s->u, t + (double)k * dt, dt,
+                                                    log_stop_event, plant,
+                                                    plant->early_return_allowed ? &done : NULL);
+            if (events < 0) {
                 s->mode = MODE_ERROR;
                 plant_log(plant, PLANT_ERROR, "logStatusError",
                           "%s: more than %d stop events within %.17g s after t = %.17g.", function,
                           HELI_MAX_EVENTS_PER_STEP, dt, t + (double)k * dt);
                 return PLANT_ERROR;
+            }
+            if (events > 0 && plant->early_return_allowed && (done < dt || k + 1 < n)) {
+                /* FMI 3 early return: the step ends at the event */
+                s->time = t + (double)k * dt + done;
+                plant->returned_early = 1;
+                return PLANT_OK;
             }
         }
     }

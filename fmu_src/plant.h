@@ -61,6 +61,8 @@ typedef struct {
     PlantLogFunction *log;
     void *environment;
     int debug_logging;
+    int early_return_allowed;  /* FMI 3 Co-Simulation: doStep may end at a stop event */
+    int returned_early;        /* the last doStep ended early, at s.time */
 } Plant;
 
 Plant *plant_new(const char *instance_name, PlantInterface interface, PlantLogFunction *log,

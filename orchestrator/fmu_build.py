@@ -261,6 +261,7 @@ def render_fmi3(model: Model) -> str:
     ET.SubElement(root, "CoSimulation", {"modelIdentifier": MODEL_IDENTIFIER,
                                          "canHandleVariableCommunicationStepSize": "true",
                                          "hasEventMode": "false", "providesIntermediateUpdate": "false",
+                                         "mightReturnEarlyFromDoStep": "true",
                                          **capabilities})
     _unit_definitions(root, model)
     _log_categories(root)

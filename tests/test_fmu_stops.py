@@ -354,3 +354,31 @@ def test_mismatch_sample_too_weak_to_fly_lies_on_its_stop() -> None:
             assert r["elevation"].min() == P["eps_min"] and r["elevation"][-1] == P["eps_min"]
         else:
             assert r["elevation"].min() > P["eps_min"] + 0.3
+
+
+def test_fmi3_cs_early_return_at_each_event(fmus: dict[int, str]) -> None:
+    """FMI 3 Co-Simulation with earlyReturnAllowed: a 10 ms doStep ends at each stop event, with
+    earlyReturn and lastSuccessfulTime = the event's time (the reference's, to 1e-8 s)."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi3 import FMU3Slave
+
+    directory = extract(fmus[3])
+    md = read_model_description(directory)
+    fmu = FMU3Slave(guid=md.guid, unzipDirectory=directory, modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="early")
+    fmu.instantiate(earlyReturnAllowed=True)
+    fmu.enterInitializationMode(startTime=0.0)
+    fmu.exitInitializationMode()
+    t, returns = 0.0, []
+    while t < DROP_TIME - 1e-9:
+        _, _, early, last = fmu.doStep(t, min(0.01, DROP_TIME - t))
+        if early:
+            returns.append(last)
+        t = last
+    angle = fmu.getFloat64([next(v.valueReference for v in md.modelVariables if v.name == "elevation")])[0]
+    fmu.terminate()
+    fmu.freeInstance()
+    _, ref_events = reference(P, initial_state(P, np.zeros(5)), np.zeros(5), np.array([0.0, DROP_TIME]))
+    assert len(returns) == len(ref_events)
+    assert np.abs(np.array(returns) - [e.time for e in ref_events]).max() < 1e-8
+    assert angle == P["eps_min"]
