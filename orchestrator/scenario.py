@@ -104,6 +104,7 @@ class ObserverSpec:
     poles: tuple[complex, ...]             # 1/s, for place
     process_noise: tuple[float, ...] | None
     measurement_noise: tuple[float, ...] | None
+    start_at_plant_state: bool = False     # prior: the plant's initial state (default: hover)
 
 
 @dataclass(frozen=True)
@@ -490,8 +491,9 @@ def _observer(t: _Table) -> ObserverSpec:
             measurement = t.numbers("measurement_noise", length=3, gt=0.0, unit="rad^2")
         else:
             t.read.append("measurement_noise")
+    start = t.boolean("start_at_plant_state", False)
     t.done()
-    return ObserverSpec(enabled, method, poles, process, measurement)
+    return ObserverSpec(enabled, method, poles, process, measurement, start)
 
 
 def _compensation(t: _Table, observer: ObserverSpec) -> str:
@@ -705,9 +707,12 @@ def build_loop(scenario: Scenario) -> Loop:
         servo = lq_servo(model, Q=np.array(c.Q), R=np.array(c.R), sample_time=c.sample_time, method=c.method)
         observer = None
         if o.enabled:
+            p = scenario.plant.parameters
+            prior = (np.array([p[k] for k in ("eps0", "rho0", "lambda0", "eps_dot0", "rho_dot0",
+                                              "lambda_dot0")] + [0.0]) if o.start_at_plant_state else None)
             observer = DisturbanceObserver(disturbance_observer(
                 model, sample_time=c.sample_time, method=o.method, poles=o.poles,
-                process_noise=o.process_noise, measurement_noise=o.measurement_noise))
+                process_noise=o.process_noise, measurement_noise=o.measurement_noise), prior)
     except DesignError as exc:
         raise DesignError(f"{where}: {exc}") from None
     plant = scenario.plant.parameters
