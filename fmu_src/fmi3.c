@@ -127,9 +127,9 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                                          fmi3InstanceEnvironment instanceEnvironment,
                                          fmi3LogMessageCallback logMessage,
                                          fmi3IntermediateUpdateCallback intermediateUpdate) {
+    fmi3Instance instance;
     (void)resourcePath;
     (void)visible;
-    (void)earlyReturnAllowed;
     (void)requiredIntermediateVariables;
     (void)nRequiredIntermediateVariables;
     (void)intermediateUpdate;
@@ -141,8 +141,10 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
         }
         return NULL;
     }
-    return instantiate("fmi3InstantiateCoSimulation", PLANT_CO_SIMULATION, instanceName,
-                       instantiationToken, loggingOn, instanceEnvironment, logMessage);
+    instance = instantiate("fmi3InstantiateCoSimulation", PLANT_CO_SIMULATION, instanceName,
+                           instantiationToken, loggingOn, instanceEnvironment, logMessage);
+    if (instance) PLANT(instance)->early_return_allowed = earlyReturnAllowed ? 1 : 0;
+    return instance;
 }
 
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
@@ -568,11 +570,16 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
                                     fmi3Boolean *nominalsOfContinuousStatesChanged,
                                     fmi3Boolean *valuesOfContinuousStatesChanged,
                                     fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime) {
+    int changed = 0;
     BEGIN("fmi3UpdateDiscreteStates", MODE_EVENT)
+    if (PLANT(instance)->interface == PLANT_MODEL_EXCHANGE &&
+        plant_update_discrete_states(PLANT(instance), &changed) != PLANT_OK) {
+        return fmi3Error;
+    }
     if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
     if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = fmi3False;
-    if (valuesOfContinuousStatesChanged) *valuesOfContinuousStatesChanged = fmi3False;
+    if (valuesOfContinuousStatesChanged) *valuesOfContinuousStatesChanged = changed ? fmi3True : fmi3False;
     if (nextEventTimeDefined) *nextEventTimeDefined = fmi3False;
     if (nextEventTime) *nextEventTime = 0.0;
     return fmi3OK;
@@ -619,11 +626,10 @@ fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 
 }
 
 fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t nEventIndicators) {
-    (void)eventIndicators;
     BEGIN("fmi3GetEventIndicators", MODE_INIT | MODES_RUNNING | MODE_TERMINATED | MODE_ERROR)
     ME_ONLY("fmi3GetEventIndicators")
-    if (nEventIndicators == 0) return fmi3OK;
-    return unsupported(instance, "fmi3GetEventIndicators", "this FMU has no event indicators");
+    CHECK_ARRAY("fmi3GetEventIndicators", eventIndicators, nEventIndicators)
+    return to_fmi3(plant_get_event_indicators(PLANT(instance), eventIndicators, nEventIndicators));
 }
 
 fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
@@ -645,7 +651,7 @@ fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
     BEGIN("fmi3GetNumberOfEventIndicators", MODES_ANY)
     CHECK_ARRAY("fmi3GetNumberOfEventIndicators", nEventIndicators, 1)
-    *nEventIndicators = 0;
+    *nEventIndicators = HELI_NEVENTS;
     return fmi3OK;
 }
 
@@ -688,7 +694,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     status = plant_do_step(PLANT(instance), "fmi3DoStep", currentCommunicationPoint, communicationStepSize);
     if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
-    if (earlyReturn) *earlyReturn = fmi3False;
+    if (earlyReturn) *earlyReturn = PLANT(instance)->returned_early ? fmi3True : fmi3False;
     if (lastSuccessfulTime) *lastSuccessfulTime = PLANT(instance)->s.time;
     return to_fmi3(status);
 }

@@ -21,7 +21,7 @@ from pathlib import Path
 from .master import Result
 from .metrics import Metrics, compute_metrics
 from .paths import SCENARIOS
-from .plots import plot_elevations, plot_estimates, plot_front_voltage
+from .plots import plot_elevations, plot_estimates, plot_front_voltage, plot_run
 from .results_io import atomic_file, write_json, write_scenario_run
 from .scenario import load_scenario, run_scenario
 
@@ -29,7 +29,7 @@ MODES = ("off", "eq14", "exact")
 LABELS = {"off": "no compensation", "eq14": "paper Eq. (14)", "exact": "exact compensation"}
 PAPER = tuple(f"paper-{m}" for m in MODES)
 CLAY = tuple(f"clay-{m}" for m in MODES)
-TRACKING = ("elevation-step", "travel-step")
+TRACKING = ("elevation-step", "travel-step", "takeoff")
 #: The target: dip with exact compensation <= DIP_RATIO x dip without.
 DIP_RATIO = 0.5
 #: The target: final estimate within 1 % of the applied torque.
@@ -105,6 +105,8 @@ def run_demo(out: Path, scenarios: Path = SCENARIOS) -> bool:
                         "Elevation with and without compensation, clay mass (paper Fig. 6)"),
         plot_front_voltage(series(CLAY), out / "fig7-front-voltage-clay.png",
                            "Front motor voltage, clay mass (paper Fig. 7)"),
+        plot_run(runs["takeoff"][0], out / "fig8-takeoff.png",
+                 "Take-off from the lower elevation stop, then a 1 rad travel manoeuvre"),
     ]
 
     print()

@@ -3,7 +3,8 @@
 At each controller sample `t_k = k Ts` (Gauss-Seidel, zero-order hold, no extrapolation):
 
 1. read the plant outputs `y(t_k)` (angles and rates);
-2. stop with status `diverged` if they are not finite or leave the physical range;
+2. stop with status `diverged` if they are not finite or pass the limits (a rate limit; no angle limit
+   by default: the plant's mechanical stops bound the angles);
 3. sensor: measured angles (encoder quantisation, optional noise);
 4. observer: estimate of the state and of the wind torque `w_d`, from the measured angles and
    the voltage deviations applied over the last sample;
@@ -87,8 +88,12 @@ class Loop:
     reference: Reference
     disturbances: dict[str, Signal] = field(default_factory=dict)  # "w_d", "w_p", "w_t"
     excitation: dict[str, Signal] = field(default_factory=dict)    # "V_f", "V_b": V added to the command
-    max_angle: float = math.pi / 2     # rad: |elevation| or |pitch| beyond it is a diverged run
+    max_angle: float = math.inf        # rad: |elevation|, |pitch| beyond: diverged (none: stops bound them)
     max_rate: float = 50.0             # rad/s
+    # rad: while the measured elevation is at or below it (the arm on its lower stop), the servo's
+    # integrators hold (conditional integration, no windup on the stop); -inf: always integrate
+    integrator_hold_below: float = -math.inf
+    motors_off_at: float = math.inf    # s: from the first sample at or after it, both motors get 0 V
 
     @property
     def n_samples(self) -> int:
@@ -428,6 +433,15 @@ def _python_engine(state: _State) -> Engine:
     quantised = state.quantised
     limits, ended, status, y_end = state.limits, state.ended, state.status, state.y_end
     stepper = _stepper(state.plants, INPUTS, Y, Ts)
+    # the gates, per run: conditional integration while the arm is on its lower stop, and the
+    # motors cut from a sample on (the kernel refuses loops that use them: _kernel_refusal)
+    hold_below = per_run(np.array([lp.integrator_hold_below for lp in state.loops]))
+    holding = bool(np.isfinite(hold_below).any())
+    g_now, g_next = per_run(W[:, L.g:L.g + 2]), per_run(W[:, L.out + L.nc:L.cmd])
+    q_e = q_k[..., 0]
+    off_sample = per_run(np.array([n if not math.isfinite(lp.motors_off_at)
+                                   else int(math.ceil(lp.motors_off_at / Ts - 1e-9)) for lp in state.loops]))
+    cutting = bool((off_sample < n).any())
     step_all = stepper.step
     add, divide, floor, multiply, reduce = np.add, np.divide, np.floor, np.multiply, np.add.reduce
 
@@ -457,8 +471,13 @@ def _python_engine(state: _State) -> Engine:
             EXO[...] = exo_k[i]
             multiply(F, S_b, out=P)
             reduce(P, axis=-1, out=OUT)
+            if holding:  # the arm on its stop: the integrators keep their value
+                on_stop = C[..., 0] * q_e <= hold_below
+                g_next[...] = np.where(on_stop[..., None] if R > 1 else on_stop, g_now, g_next)
             XG[...] = XG_next
             clip(CMD, lo, hi, out=V)
+            if cutting:
+                V[...] = np.where((k >= off_sample)[..., None] if R > 1 else k >= off_sample, 0.0, V)
             rows[:, i] = W
             if k == n - 1:
                 return i + 1

@@ -91,6 +91,8 @@ class ControllerSpec:
     Q: tuple[tuple[float, ...], ...]       # 8x8
     R: tuple[tuple[float, ...], ...]       # 2x2
     derivative_time_constant: float        # s, used without the observer
+    hold_integrators_on_stop: bool = False  # conditional integration while the arm rests on its stop
+    motors_off_at: float = math.inf         # s: the motors are cut (0 V) from this time on
 
 
 @dataclass(frozen=True)
@@ -102,6 +104,7 @@ class ObserverSpec:
     poles: tuple[complex, ...]             # 1/s, for place
     process_noise: tuple[float, ...] | None
     measurement_noise: tuple[float, ...] | None
+    start_at_plant_state: bool = False     # prior: the plant's initial state (default: hover)
 
 
 @dataclass(frozen=True)
@@ -241,6 +244,8 @@ class _Table:
         bound = f" > {gt:g}" if gt is not None else f" >= {ge:g}" if ge is not None else ""
         allowed = f"a finite number{bound}{(' ' + unit) if unit else ''}"
         v = self.raw(name, default, allowed)
+        if v is default:  # a default is valid as it is (math.inf: no limit)
+            return float(v)
         if not _is_number(v) or (gt is not None and not v > gt) or (ge is not None and not v >= ge):
             raise self.fail(name, v, allowed)
         return float(v)
@@ -334,7 +339,7 @@ def scenario_from_dict(data: dict[str, Any], file: Path | None = None) -> Scenar
     excitations = _excitations(top)
     sensor = _sensor(top.table("sensor"))
     sim = top.table("simulation")
-    max_angle = sim.number("max_angle", math.pi / 2, gt=0.0, unit="rad")
+    max_angle = sim.number("max_angle", math.inf, gt=0.0, unit="rad")
     max_rate = sim.number("max_rate", 50.0, gt=0.0, unit="rad/s")
     sim.done()
     output = _output(top.table("output"), controller.sample_time)
@@ -444,8 +449,10 @@ def _controller(d: _Table, c: _Table, plant: PlantSpec, plant_table: _Table, her
     Q = _weights(c, "Q", 8, DEFAULT_Q, definite=False)
     R = _weights(c, "R", 2, DEFAULT_R, definite=True)
     tau = c.number("derivative_time_constant", 0.01, gt=0.0, unit="s")
+    hold = c.boolean("hold_integrators_on_stop", False)
+    off = c.number("motors_off_at", math.inf, ge=0.0, unit="s")
     c.done()
-    return ControllerSpec(design_set, allow_negative, ts, method, Q, R, tau)
+    return ControllerSpec(design_set, allow_negative, ts, method, Q, R, tau, hold, off)
 
 
 def _poles(t: _Table) -> tuple[complex, ...]:
@@ -484,8 +491,9 @@ def _observer(t: _Table) -> ObserverSpec:
             measurement = t.numbers("measurement_noise", length=3, gt=0.0, unit="rad^2")
         else:
             t.read.append("measurement_noise")
+    start = t.boolean("start_at_plant_state", False)
     t.done()
-    return ObserverSpec(enabled, method, poles, process, measurement)
+    return ObserverSpec(enabled, method, poles, process, measurement, start)
 
 
 def _compensation(t: _Table, observer: ObserverSpec) -> str:
@@ -711,9 +719,12 @@ def build_loop(scenario: Scenario) -> Loop:
         servo = lq_servo(model, Q=np.array(c.Q), R=np.array(c.R), sample_time=c.sample_time, method=c.method)
         observer = None
         if o.enabled:
+            p = scenario.plant.parameters
+            prior = (np.array([p[k] for k in ("eps0", "rho0", "lambda0", "eps_dot0", "rho_dot0",
+                                              "lambda_dot0")] + [0.0]) if o.start_at_plant_state else None)
             observer = DisturbanceObserver(disturbance_observer(
                 model, sample_time=c.sample_time, method=o.method, poles=o.poles,
-                process_noise=o.process_noise, measurement_noise=o.measurement_noise))
+                process_noise=o.process_noise, measurement_noise=o.measurement_noise), prior)
     except DesignError as exc:
         raise DesignError(f"{where}: {exc}") from None
     plant = scenario.plant.parameters
@@ -739,7 +750,19 @@ def build_loop(scenario: Scenario) -> Loop:
         reference=Reference(signal(scenario.elevation, scenario.stop_time),
                             signal(scenario.travel, scenario.stop_time)),
         disturbances=disturbances, excitation=excitation, max_angle=scenario.max_angle,
-        max_rate=scenario.max_rate)
+        max_rate=scenario.max_rate, integrator_hold_below=_hold_below(scenario),
+        motors_off_at=c.motors_off_at)
+
+
+def _hold_below(scenario: Scenario) -> float:
+    """The measured elevation (rad) at or below which the integrators hold: the design set's lower
+    stop plus one encoder count (the reading of an arm resting on it), or -inf."""
+    c = scenario.controller
+    if not c.hold_integrators_on_stop:
+        return -math.inf
+    s = scenario.sensor
+    count = 2.0 * math.pi / s.counts[0] if s.quantise else 0.0
+    return float(c.design_parameters["eps_min"]) + count
 
 
 def run_scenario(scenario: Scenario, folder: Path | None = None) -> Result:
