@@ -331,7 +331,7 @@ def _kernel_refusal(plants: Sequence[Plant], loops: Sequence[Loop]) -> str:
              "reference": (Reference,)}
     fields = set(Loop.__dataclass_fields__)
     extra = fields - set(known) - {"sample_time", "stop_time", "u0", "disturbances", "excitation",
-                                    "max_angle", "max_rate"}
+                                    "max_angle", "max_rate", "integrator_hold_below", "motors_off_at"}
     for loop in loops:
         for name, types in known.items():
             block = getattr(loop, name)
@@ -379,6 +379,12 @@ class _State:
         self.v_max = np.array([c.v_max for c in compiled], dtype=float)
         self.limits = np.array([[lp.max_angle, lp.max_angle, np.inf, lp.max_rate, lp.max_rate, lp.max_rate]
                                 for lp in loops], dtype=float).reshape(R, 6)
+        # the gates: integrators held at or below this measured elevation (rad; -inf: never), and
+        # the first sample at which the motors get 0 V (n: never)
+        self.hold_below = np.array([lp.integrator_hold_below for lp in loops], dtype=float)
+        self.off_sample = np.array([self.n if not math.isfinite(lp.motors_off_at)
+                                    else int(math.ceil(lp.motors_off_at / self.Ts - 1e-9)) for lp in loops],
+                                   dtype=np.int64)
         self.ended = np.full(R, self.n, dtype=np.int64)
         self.status = np.zeros(R, dtype=np.int32)       # 0 going or done, 1 diverged, 2 plant error
         self.fmi_status = np.zeros(R, dtype=np.int32)
@@ -404,8 +410,9 @@ def _native_engine(state: _State) -> Engine:
     from .native import Kernel
 
     c = state.compiled[0]
-    kernel = Kernel(state.plants, c.layout, state.W, state.F, state.q, state.v_max, state.limits, c.quantised,
-                    state.Ts, state.n, state.ended, state.status, state.fmi_status, state.y_end)
+    kernel = Kernel(state.plants, c.layout, state.W, state.F, state.q, state.v_max, state.limits,
+                    state.hold_below, state.off_sample, c.quantised, state.Ts, state.n, state.ended,
+                    state.status, state.fmi_status, state.y_end)
     return kernel.run
 
 
@@ -433,15 +440,11 @@ def _python_engine(state: _State) -> Engine:
     quantised = state.quantised
     limits, ended, status, y_end = state.limits, state.ended, state.status, state.y_end
     stepper = _stepper(state.plants, INPUTS, Y, Ts)
-    # the gates, per run: conditional integration while the arm is on its lower stop, and the
-    # motors cut from a sample on (the kernel refuses loops that use them: _kernel_refusal)
-    hold_below = per_run(np.array([lp.integrator_hold_below for lp in state.loops]))
-    holding = bool(np.isfinite(hold_below).any())
+    # the gates (Loop.integrator_hold_below, Loop.motors_off_at), each only where a run uses it
+    hold_below, off_sample = per_run(state.hold_below), per_run(state.off_sample)
+    holding, cutting = bool(np.isfinite(state.hold_below).any()), bool((state.off_sample < n).any())
     g_now, g_next = per_run(W[:, L.g:L.g + 2]), per_run(W[:, L.out + L.nc:L.cmd])
-    q_e = q_k[..., 0]
-    off_sample = per_run(np.array([n if not math.isfinite(lp.motors_off_at)
-                                   else int(math.ceil(lp.motors_off_at / Ts - 1e-9)) for lp in state.loops]))
-    cutting = bool((off_sample < n).any())
+    q_e = q_k[..., 0] if quantised else 1.0  # the measured elevation: counts q, or the angle itself
     step_all = stepper.step
     add, divide, floor, multiply, reduce = np.add, np.divide, np.floor, np.multiply, np.add.reduce
 

@@ -125,7 +125,8 @@ class HeliKernel(ctypes.Structure):
                 ("runs", "width", "s0", "ns", "out0", "nout", "xc", "nxg", "y", "counts", "v", "cmd", "exo")]
     _fields_ += [("quantised", ctypes.c_int), ("h", ctypes.c_double), ("n", ctypes.c_long)]
     _fields_ += [(name, ctypes.c_void_p) for name in
-                 ("F", "q", "v_max", "limits", "W", "plants", "ended", "status", "fmi_status", "y_end")]
+                 ("F", "q", "v_max", "limits", "hold_below", "off_sample", "W", "plants", "ended", "status",
+                  "fmi_status", "y_end")]
 
 
 MAX_COLUMNS = 128  # kernel.c: the widest input of the affine map
@@ -135,17 +136,19 @@ class Kernel:
     """The closed-loop kernel over prepared numpy arrays (all kept alive here).
 
     `W` (runs x width): the working rows, laid out as `orchestrator.compiled.Layout`; `F` (runs x
-    nout x ns, C order); `q` (runs x 3), `v_max` (runs), `limits` (runs x 6); `ended` (int64),
+    nout x ns, C order); `q` (runs x 3), `v_max` (runs), `limits` (runs x 6), `hold_below` (runs,
+    rad) and `off_sample` (runs, int64: the gates of `orchestrator.master.Loop`); `ended` (int64),
     `status` (int32), `fmi_status` (int32), `y_end` (runs x 6) are written by the kernel.
     """
 
     def __init__(self, plants: Sequence[object], layout: object, W: np.ndarray, F: np.ndarray,
-                 q: np.ndarray, v_max: np.ndarray, limits: np.ndarray, quantised: bool, h: float, n: int,
-                 ended: np.ndarray, status: np.ndarray, fmi_status: np.ndarray, y_end: np.ndarray) -> None:
+                 q: np.ndarray, v_max: np.ndarray, limits: np.ndarray, hold_below: np.ndarray,
+                 off_sample: np.ndarray, quantised: bool, h: float, n: int, ended: np.ndarray, status: np.ndarray, fmi_status: np.ndarray, y_end: np.ndarray) -> None:
         L: Any = layout
-        arrays = {"F": F, "q": q, "v_max": v_max, "limits": limits, "W": W, "ended": ended, "status": status,
+        arrays = {"F": F, "q": q, "v_max": v_max, "limits": limits, "hold_below": hold_below,
+                  "off_sample": off_sample, "W": W, "ended": ended, "status": status,
                   "fmi_status": fmi_status, "y_end": y_end}
-        types = {"ended": np.int64, "status": np.int32, "fmi_status": np.int32}
+        types = {"ended": np.int64, "off_sample": np.int64, "status": np.int32, "fmi_status": np.int32}
         for name, a in arrays.items():
             if a.dtype != types.get(name, np.float64) or not a.flags.c_contiguous:
                 raise ValueError(f"Kernel: {name} must be a C-contiguous {types.get(name, np.float64)} array")

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import orchestrator.master as master
-from orchestrator.blocks import LQServo
+from orchestrator.blocks import LQServo, Sensor
 from orchestrator.master import COLUMN, Loop, Result, run_loop, run_loops
 from orchestrator.metrics import compute_metrics
 from orchestrator.plant import FMUPlant, resolve_fmu
@@ -20,6 +20,7 @@ from orchestrator.scenario import Scenario, build_loop, load_scenario
 from orchestrator.study import load_study
 
 from .test_compiled import fmu, make_loop
+from .test_master import NO_STOPS
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = sorted((ROOT / "scenarios").glob("*.toml"))
@@ -97,9 +98,10 @@ def test_failing_and_diverging_runs_match_between_engines() -> None:
         unstable = make_loop(stop_time=4.0)
         unstable.servo = LQServo(dataclasses.replace(unstable.servo.design, K_d=-unstable.servo.design.K_d),
                                  0.02)
+        unstable.max_angle = np.pi / 2  # without stops the angles run away
         return [make_loop(stop_time=4.0), unstable, make_loop(stop_time=4.0, torque=1e308)]
 
-    out = {e: run_loops([fmu(name=f"{e}{i}") for i in range(3)], loops(), engine=e)
+    out = {e: run_loops([fmu(NO_STOPS, name=f"{e}{i}") for i in range(3)], loops(), engine=e)
            for e in ("python", "native")}
     for a, b in zip(out["python"], out["native"], strict=True):
         assert_same(a, b)
@@ -155,3 +157,34 @@ def test_a_non_fmu_plant_runs_on_the_python_path() -> None:
     plant = ScipyPlant(P.values, np.array([P.u0, P.u0, 0, 0, 0]))
     assert "not an FMU" in master._kernel_refusal([plant], [make_loop(stop_time=0.1)])
     assert run_loop(plant, make_loop(stop_time=0.1)).status == "ok"
+
+
+@pytest.mark.parametrize("quantise", [True, False], ids=["quantised", "exact-sensor"])
+def test_gates_run_in_the_kernel(quantise: bool) -> None:
+    """Conditional integration and the motor cut (Loop.integrator_hold_below, motors_off_at): the
+    kernel runs them, bitwise as the Python path, and they act: from 0.5 s both motors get 0 V, the
+    arm falls onto its lower stop, and once the measured elevation is below -0.3 rad the held run's
+    integrators stop (its servo output parts from the other run's, equal until then)."""
+    def loops() -> list[Loop]:
+        held, free = make_loop(stop_time=3.0), make_loop(stop_time=3.0)
+        for loop in (held, free):
+            loop.sensor = Sensor((4096, 4096, 8192) if quantise else None)
+            loop.motors_off_at = 0.5
+        held.integrator_hold_below = -0.3
+        return [held, free]
+
+    out = {e: run_loops([fmu(name=f"{e}{i}") for i in range(2)], loops(), engine=e)
+           for e in ("python", "native")}
+    for a, b in zip(out["python"], out["native"], strict=True):
+        assert_same(a, b)
+    held, free = out["native"]
+    after = held["time"] >= 0.5 - 1e-12
+    for r in (held, free):
+        assert (r["V_f"][after] == 0.0).all() and (r["V_b"][after] == 0.0).all()
+        assert (r["V_f"][~after] != 0.0).all()
+    assert np.array_equal(held["elevation"], free["elevation"])  # the motors are off: same fall
+    low = np.nonzero(held["elevation_meas"] <= -0.3)[0]
+    assert len(low) > 0 and held["elevation"].min() >= -0.554142 - 1e-12  # on the stop, not past it
+    first = int(low[0])
+    assert np.array_equal(held["u_f"][:first + 1], free["u_f"][:first + 1])
+    assert not np.array_equal(held["u_f"][first + 2:], free["u_f"][first + 2:])

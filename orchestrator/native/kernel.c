@@ -6,7 +6,8 @@
  *   counts = floor((y + offset) / q)           (the encoder; y itself without quantisation)
  *   exogenous block <- this sample's [w_d, w_p, w_t, r_eps, r_lam, exc_f, exc_b]
  *   [xc', g', cmd] = F s                        (the compiled affine map, orchestrator/compiled.py)
- *   xc, g <- xc', g';  V = clip(cmd, -V_max, V_max)
+ *   g' <- g while the measured elevation is at or below hold_below (conditional integration)
+ *   xc, g <- xc', g';  V = clip(cmd, -V_max, V_max), or 0 from the sample off_sample on (motors cut)
  *   record the working row; set the inputs, doStep(k h, h), get the outputs.
  *
  * The arithmetic is numpy's, operation for operation, so that a run's numbers equal those of the
@@ -35,6 +36,8 @@ typedef struct {
     const double *q;            /* runs x 3, rad per count */
     const double *v_max;        /* runs, V */
     const double *limits;       /* runs x 6: |y| <= limit, else diverged */
+    const double *hold_below;   /* runs, rad: integrators hold at or below it (-inf: never) */
+    const long *off_sample;     /* runs: the motors get 0 V from this sample on (n: never) */
     double *W;                  /* runs x width: the working rows */
     const HeliInstance *plants; /* runs; inputs read W + v (5 values), outputs go to W + y */
     long *ended;                /* runs: first sample no longer valid (n while running) */
@@ -98,10 +101,15 @@ static int sample(const HeliKernel *k, size_t r, long kg, const double *exo, con
         for (size_t j = 0; j < k->ns; j++) products[j] = f[j] * s[j];
         w[k->out0 + m] = pairwise_sum(products, k->ns);
     }
+    const double measured = k->quantised ? w[k->counts] * q[0] : w[k->counts];
+    if (measured <= k->hold_below[r]) {  /* the arm on its stop: the integrators keep their value */
+        for (size_t i = k->nxg - 2; i < k->nxg; i++) w[k->out0 + i] = w[k->xc + i];
+    }
     for (size_t i = 0; i < k->nxg; i++) w[k->xc + i] = w[k->out0 + i];
     double vm = k->v_max[r];
     w[k->v] = clip(w[k->cmd], -vm, vm);
     w[k->v + 1] = clip(w[k->cmd + 1], -vm, vm);
+    if (kg >= k->off_sample[r]) w[k->v] = w[k->v + 1] = 0.0;
     for (size_t i = 0; i < k->width; i++) record[i] = w[i];
     if (kg == k->n - 1) return 0;
     int s_fmi = heli_step_one(&k->plants[r], (double)kg * k->h, k->h);
