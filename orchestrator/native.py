@@ -143,7 +143,8 @@ class Kernel:
 
     def __init__(self, plants: Sequence[object], layout: object, W: np.ndarray, F: np.ndarray,
                  q: np.ndarray, v_max: np.ndarray, limits: np.ndarray, hold_below: np.ndarray,
-                 off_sample: np.ndarray, quantised: bool, h: float, n: int, ended: np.ndarray, status: np.ndarray, fmi_status: np.ndarray, y_end: np.ndarray) -> None:
+                 off_sample: np.ndarray, quantised: bool, h: float, n: int,
+                 ended: np.ndarray, status: np.ndarray, fmi_status: np.ndarray, y_end: np.ndarray) -> None:
         L: Any = layout
         arrays = {"F": F, "q": q, "v_max": v_max, "limits": limits, "hold_below": hold_below,
                   "off_sample": off_sample, "W": W, "ended": ended, "status": status,
