@@ -8,7 +8,7 @@ event in its log (category logEvents, when debug logging is on).
 
 from __future__ import annotations
 
-import hashlib
+import dataclasses
 import re
 
 import numpy as np
@@ -139,18 +139,21 @@ def test_initial_angle_past_a_stop_is_refused(open_plant, version: int) -> None:
     assert any("eps0" in m and "eps_min" in m for m in h.errors())
 
 
-# The paper's experiment never touches a stop: its numbers are those of the FMU before the stops
-# existed (built from commit 5fac2bd, the parent of this change), bitwise.
-BEFORE_STOPS = {
-    "paper-off": ("3e6a8f9ed56bdbae56116b54b3840567b0352b045586b9e1a487179b4d07ad5f",
-                  "97605326cb27b3bfa732a65c884c513bf70acbf4dfe9731e6b24da5435867d5f"),
-}
+# The paper's experiment never touches a stop: with the stops out of reach (the "no stop" values,
+# |angle limit| >= 1000 rad) it gives the same numbers, bitwise, every signal. (On the branch that
+# added the stops, its elevation and pitch also hashed equal to the FMU built before them; the
+# master's arithmetic has changed since, so those hashes are no longer the reference.)
+NO_STOPS = {"eps_min": -1000.0, "eps_max": 1000.0, "rho_min": -1000.0, "rho_max": 1000.0}
 
 
 def test_paper_experiment_unchanged_bitwise() -> None:
-    result = run_scenario(load_scenario(SCENARIOS / "paper-off.toml"))
-    digests = tuple(hashlib.sha256(result[name].tobytes()).hexdigest() for name in ("elevation", "pitch"))
-    assert digests == BEFORE_STOPS["paper-off"]
+    scenario = load_scenario(SCENARIOS / "paper-off.toml")
+    free = dataclasses.replace(scenario, plant=dataclasses.replace(
+        scenario.plant, parameters=scenario.plant.parameters.with_overrides(NO_STOPS)))
+    with_stops, without = run_scenario(scenario), run_scenario(free)
+    assert with_stops.status == without.status == "ok"
+    assert np.array_equal(with_stops.data, without.data)
+    assert with_stops["elevation"].min() > scenario.plant.parameters["eps_min"] + 0.4  # far from it
 
 
 # ---- Model Exchange -----------------------------------------------------------------------------

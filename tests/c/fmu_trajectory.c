@@ -37,14 +37,18 @@
 #include "variables.h"
 
 enum { N_STEPS = 10000, EVERY = 100, SAVE_AT = 4000, RESTORE_AT = 6000, RESET_STEPS = 1000 };
-enum { N_OUT = 8, N_IN = 5, N_PAR = 7, NX = HELI_N_STATES };
+enum { N_OUT = 8, N_IN = 5, N_PAR = 11, NX = HELI_N_STATES };
 static const double H = 1e-3; /* s, communication and integration step */
 
 static const unsigned OUTPUTS[N_OUT] = {vr_elevation, vr_pitch, vr_travel, vr_elevation_rate,
                                         vr_pitch_rate, vr_travel_rate, vr_V_f_applied, vr_V_b_applied};
 static const unsigned INPUTS[N_IN] = {vr_V_f, vr_V_b, vr_w_d, vr_w_p, vr_w_t};
-static const unsigned PARAMETERS[N_PAR] = {vr_M_f, vr_tau_m, vr_b_e, vr_b_p, vr_b_t, vr_V_max, vr_step_size};
-static const double PARAMETER_VALUES[N_PAR] = {0.75, 0.05, 0.02, 0.01, 0.03, 10.0, 2.5e-4};
+/* The mechanical stops are moved out of reach (the "no stop" values, 1000 rad): the ME loop below is a
+ * plain RK4 without event handling, so CS and ME agree only where no stop is touched. */
+static const unsigned PARAMETERS[N_PAR] = {vr_M_f, vr_tau_m, vr_b_e, vr_b_p, vr_b_t, vr_V_max, vr_step_size,
+                                           vr_eps_min, vr_eps_max, vr_rho_min, vr_rho_max};
+static const double PARAMETER_VALUES[N_PAR] = {0.75, 0.05, 0.02, 0.01, 0.03, 10.0, 2.5e-4,
+                                               -1000.0, 1000.0, -1000.0, 1000.0};
 
 static int failures = 0;
 
