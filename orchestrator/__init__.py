@@ -1,3 +1,33 @@
-"""heli3dof: a 3DoF helicopter plant FMU driven by a Python co-simulation orchestrator."""
+"""heli3dof: a 3DoF helicopter plant FMU driven by a Python co-simulation orchestrator.
+
+The Python API (docs/api.md)::
+
+    import heli3dof
+    r = heli3dof.run("scenarios/paper-exact.toml", set={"disturbance.0.value": 0.3})
+    r["elevation"], r.time, r.units, r.metrics, r.to_pandas(), r.save("results")
+    d = heli3dof.design("scenarios/paper-exact.toml")   # d.K (u = +K x_e, the paper's sign), d.poles
+    d.to_ss().servo_loop, d.margins()
+
+Installed and imported as `heli3dof` (the source folder is orchestrator/). The submodules
+`heli3dof.design`, `.batch` and `.identify` are reached with `from heli3dof.design import ...`
+(the package attributes of those names are the API functions).
+"""
+
+from __future__ import annotations
 
 __version__ = "0.1.0"
+
+__all__ = [
+    "ConfigError", "Design", "DesignError", "FMUError", "Heli3DoFError", "Result", "Scenario", "__version__",
+    "batch", "build_fmu", "design", "identify", "load_scenario", "load_study", "run",
+]
+
+# The functions `design`, `batch` and `identify` have the names of submodules: load those first,
+# so that the functions bound below stay (a submodule's first import would rebind the name).
+from . import batch as _batch_module  # noqa: E402, F401
+from . import design as _design_module  # noqa: E402, F401
+from . import identify as _identify_module  # noqa: E402, F401
+from .api import Result, batch, build_fmu, design, identify, load_scenario, load_study, run  # noqa: E402
+from .design import Design  # noqa: E402
+from .errors import ConfigError, DesignError, FMUError, Heli3DoFError  # noqa: E402
+from .scenario import Scenario  # noqa: E402

@@ -1015,8 +1015,16 @@ def _progress(study: Study, enabled: bool, total: int, initial: int, statuses: d
 def _copy_study(study: Study, folder: Path) -> None:
     from .results_io import atomic_file
 
+    text = study.file.read_bytes()
+    if study.changes:  # the effective study: the file with the --set changes
+        import tomli_w
+
+        from .overrides import describe
+
+        text = (f"# the effective study: {study.file}\n# with --set {describe(study.changes)}\n\n"
+                + tomli_w.dumps(dict(study.data))).encode()
     with atomic_file(folder / "study.toml", "wb") as f:
-        f.write(study.file.read_bytes())
+        f.write(text)
 
 
 def _write_info(folder: Path, study: Study, o: BatchOutcome) -> None:
@@ -1052,6 +1060,10 @@ def add_batch_arguments(parser: argparse.ArgumentParser) -> None:
                         help="recompute runs recorded as error, exception, timeout or crashed")
     parser.add_argument("--no-figures", action="store_true", help="write the summary only")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    from .cli import add_set_argument
+
+    add_set_argument(parser, "study (a study key such as monte_carlo.runs, or a key of the base scenario "
+                             "such as stop_time, applied before [set] and the sweeps)")
 
 
 def batch_main(args: argparse.Namespace) -> int:
@@ -1062,7 +1074,9 @@ def batch_main(args: argparse.Namespace) -> int:
 
     if args.scheduler and args.backend != "dask":
         raise ConfigError(None, "--scheduler", args.scheduler, "only with --backend dask")
-    study = load_study(args.study)
+    from .overrides import parse_assignments
+
+    study = load_study(args.study, parse_assignments(getattr(args, "set", None) or []))
     try:
         o = run_batch(study, Path(args.out), workers=args.workers, backend=args.backend,
                       scheduler=args.scheduler, progress=not args.quiet, retry_failed=args.retry_failed,

@@ -1,4 +1,9 @@
-"""The `heli3dof` command."""
+"""heli3dof: a 3DoF helicopter plant FMU (FMI 2.0/3.0) under an LQ servo with a disturbance observer.
+
+Run scenarios and studies, design controllers, identify parameters from logs, build and inspect
+the plant FMU. `heli3dof COMMAND --help` describes each command, its defaults and exit codes.
+The same is available in Python: `import heli3dof` (docs/api.md).
+"""
 
 from __future__ import annotations
 
@@ -10,7 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .errors import Heli3DoFError
+from .errors import ConfigError, Heli3DoFError
 
 if TYPE_CHECKING:
     from .metrics import Metrics
@@ -24,9 +29,9 @@ def _build_fmu(args: argparse.Namespace) -> None:
 
 
 def _info(args: argparse.Namespace) -> None:
-    from fmpy import dump
+    from .fmu_info import info_text
 
-    dump(args.fmu)
+    print(info_text(args.fmu), end="")
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -42,7 +47,7 @@ def _run(args: argparse.Namespace) -> int:
     from .results_io import write_scenario_run
     from .scenario import load_scenario, run_scenario
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario, _assignments(args))
     start = time.perf_counter()
     result = run_scenario(scenario)
     wall = time.perf_counter() - start
@@ -78,62 +83,142 @@ def summary_text(name: str, m: Metrics, wall: float) -> str:
     return "\n".join(lines)
 
 
-def _design(args: argparse.Namespace) -> None:
-    from .design import design_report
+def _assignments(args: argparse.Namespace) -> dict[str, object]:
+    from .overrides import parse_assignments
 
-    print(design_report(args.params, method=args.method, sample_time=args.sample_time, as_json=args.json,
-                        allow_negative_hover=args.allow_negative_hover),
-          end="" if not args.json else "\n")
+    return parse_assignments(getattr(args, "set", None) or [])
+
+
+def _design(args: argparse.Namespace) -> None:
+    from .design import DEFAULT_SAMPLE_TIME, design, report
+    from .scenario import load_scenario, scenario_design
+
+    changes = _assignments(args)
+    if args.scenario is None:
+        if changes:
+            raise ConfigError("heli3dof design", "--set", [f"{k}={v}" for k, v in changes.items()],
+                              "--set with a SCENARIO (with --params: --method, --sample-time)")
+        d = design(args.params or "nominal", method=args.method or "riccati",
+                   sample_time=args.sample_time if args.sample_time is not None else DEFAULT_SAMPLE_TIME,
+                   allow_negative_hover=args.allow_negative_hover)
+    else:
+        if args.params is not None:
+            raise ConfigError("heli3dof design", "--params", args.params,
+                              "either a SCENARIO or --params (the scenario names its sets: "
+                              "--set plant.parameters=... or --set design.parameters=...)")
+        # the options are scenario keys too; --set wins over them
+        given = {"controller.method": args.method, "controller.sample_time": args.sample_time,
+                 "design.allow_negative_hover": True if args.allow_negative_hover else None}
+        changes = {**{k: v for k, v in given.items() if v is not None}, **changes}
+        d = scenario_design(load_scenario(args.scenario, changes))
+    print(report(d, as_json=args.json), end="")
+
+
+EXIT_USAGE = "2: a bad command line, file or value (one line names the file, key, value and what is allowed)"
+
+
+def _exits(*codes: str) -> str:
+    return "exit status:\n  0: success\n" + "".join(f"  {c}\n" for c in (*codes, EXIT_USAGE))
+
+
+def add_set_argument(parser: argparse.ArgumentParser, schema: str) -> None:
+    """`--set KEY=VALUE`, repeatable (orchestrator.overrides)."""
+    parser.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
+                        help=f"change one key of the {schema} before it is validated, as if the file said "
+                             "it: a dotted key (stop_time, observer.poles, disturbance.0.value, "
+                             "plant.overrides.K_t), a TOML value (0.3, true, [-8, -9], \"text\"; a bare word "
+                             "is a string); repeatable")
 
 
 def parser() -> argparse.ArgumentParser:
     """The command-line interface."""
-    p = argparse.ArgumentParser(prog="heli3dof", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
+    from . import __version__
 
-    b = sub.add_parser("build-fmu", help="build Heli3DoF.fmu (FMI 2.0) and Heli3DoF-fmi3.fmu (FMI 3.0)")
+    p = argparse.ArgumentParser(prog="heli3dof", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog=_exits("1: the command ran and failed (see the command's help)",
+                                              "130: interrupted"))
+    p.add_argument("--version", action="version", version=f"heli3dof {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def command(name: str, help: str, description: str, *exits: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=help, description=description, epilog=_exits(*exits),
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+
+    b = command("build-fmu", "build Heli3DoF.fmu (FMI 2.0) and Heli3DoF-fmi3.fmu (FMI 3.0)",
+                "Generate and compile the plant FMUs (FMI 2.0 and 3.0, Co-Simulation and Model "
+                "Exchange) from fmu_src/ with CMake, and print their paths.")
     b.add_argument("--out", help="output folder (default: build/fmu)")
     b.set_defaults(run=_build_fmu)
 
-    i = sub.add_parser("info", help="print an FMU's interface")
-    i.add_argument("fmu")
+    i = command("info", "print an FMU's interface: variables, parameters, FMI types, platforms",
+                "Print an FMU's model: FMI version and types (Co-Simulation, Model Exchange), the "
+                "platforms its binaries are for, its inputs and outputs, and its parameters with start "
+                "value, unit and description. Works on any FMU, not only ours.")
+    i.add_argument("fmu", help="the .fmu file")
     i.set_defaults(run=_info)
 
-    d = sub.add_parser("demo", help="the main job: build the FMU and run the paper's experiment")
-    d.add_argument("--out", default="results", help="folder for results and figures")
+    d = command("demo", "the main job: build the FMU and run the paper's experiment",
+                "Build the FMUs, run the paper's experiment (the shipped paper-* and clay-* scenarios) "
+                "and write results, figures and a summary into OUT.",
+                "1: a run failed or a check of the demo did not hold")
+    d.add_argument("--out", default="results", help="folder for results and figures (default: results)")
     d.set_defaults(run=_demo)
 
-    r = sub.add_parser("run", help="run a scenario file; results into OUT/<scenario name>/",
-                       description="Run a scenario file (see docs/scenarios.md) and write its results "
-                                   "(CSV, MAT, JSON metrics, figures) into OUT/<scenario name>/. "
-                                   "Exit status 1 when the run diverged or the plant failed.")
-    r.add_argument("scenario", help="scenario file (.toml)")
+    r = command("run", "run a scenario file; results into OUT/<scenario name>/",
+                "Run a scenario file (see docs/scenarios.md; a shipped scenario also by name, e.g. "
+                "paper-exact) and write its results (CSV, MAT, JSON metrics, figures, and the effective "
+                "scenario as scenario.toml) into OUT/<scenario name>/.",
+                "1: the run diverged or the plant failed (the files are written)")
+    r.add_argument("scenario", help="scenario file (.toml) or the name of a shipped scenario")
     r.add_argument("--out", default="results", help="results folder (default: results)")
+    add_set_argument(r, "scenario")
     r.set_defaults(run=_run)
 
-    g = sub.add_parser("design", help="print the LQ servo and observer design of a parameter set")
-    g.add_argument("--params", default="nominal", help="parameter set name or .toml path (default: nominal)")
-    g.add_argument("--method", default="riccati", choices=("riccati", "lmi"), help="LQ design method")
-    g.add_argument("--sample-time", type=float, metavar="TS", default=1e-3,
-                   help="controller sample time, s (default: 0.001)")
+    g = command("design", "print the LQ servo and observer design of a scenario or parameter set",
+                "Print the design of a scenario (its design set and overrides, Q, R, sample time, "
+                "method, observer poles and compensation) or of a parameter set (--params, default "
+                "weights): the servo gain K (paper sign: u = +K x_e; python-control's gain is -K), the "
+                "observer gain G, u0, the closed-loop poles, and the gain and phase margins at the plant "
+                "input (the sampled-data loop cut at one motor, the other closed).")
+    g.add_argument("scenario", nargs="?", help="scenario file (.toml) or a shipped scenario's name "
+                                               "(default: none; --params nominal)")
+    g.add_argument("--params", default=None, help="without a scenario: parameter set name or .toml path "
+                                                  "(default: nominal)")
+    g.add_argument("--method", default=None, choices=("riccati", "lmi"),
+                   help="LQ design method (default: the scenario's, else riccati)")
+    g.add_argument("--sample-time", type=float, metavar="TS", default=None,
+                   help="controller sample time, s (default: the scenario's, else 0.001)")
     g.add_argument("--json", action="store_true", help="machine-readable JSON instead of the text report")
     g.add_argument("--allow-negative-hover", action="store_true",
                    help="design even when the hover voltage u0 is negative (hover needs downward thrust)")
+    add_set_argument(g, "scenario")
     g.set_defaults(run=_design)
 
     from .identify import add_identify_arguments, identify_main
     from .ssp import add_export_ssp_arguments, export_ssp_main
 
-    n = sub.add_parser("identify", help="estimate plant parameters from logged runs (docs/identification.md)")
+    n = command("identify", "estimate plant parameters from logged runs (docs/identification.md)",
+                "Fit the identifiable parameter groups to logged runs (CSV), with confidence intervals, "
+                "and write a parameter set (docs/identification.md).",
+                "1: the fit failed or its check did not hold")
     add_identify_arguments(n)
     n.set_defaults(run=identify_main)
-    e = sub.add_parser("export-ssp", help="the plant FMU and its parameter sets as an SSP package")
+    e = command("export-ssp", "the plant FMU and its parameter sets as an SSP package",
+                "Write an SSP package (.ssp) holding the plant FMU and parameter sets as .ssv files, "
+                "for other FMI tools.")
     add_export_ssp_arguments(e)
     e.set_defaults(run=export_ssp_main)
 
     from .batch import add_batch_arguments, batch_main
 
-    s = sub.add_parser("batch", help="run a study file: many runs on a process pool or Dask (docs/batch.md)")
+    s = command("batch", "run a study file: many runs on a process pool or Dask (docs/batch.md)",
+                "Run a study (docs/batch.md): sweeps, cases, Monte Carlo, plant swaps, on a process pool "
+                "or Dask, resumable (runs already on disk are kept), with a summary (CSV, Parquet) and "
+                "figures in OUT/<study name>/. At the end each distinct failure reason is printed with "
+                "its count and one run.",
+                "1: some runs failed (error, exception, timeout, crashed; diverged runs are results)",
+                "130: interrupted (finished runs are on disk; run the same command again)")
     add_batch_arguments(s)
     s.set_defaults(run=batch_main)
     return p

@@ -20,7 +20,7 @@ import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import control as ct
 import numpy as np
@@ -28,6 +28,9 @@ import numpy as np
 from .errors import DesignError
 from .linear_model import LinearModel, augmented_system, extended_system, linear_model
 from .params import load_parameter_set
+
+if TYPE_CHECKING:
+    from .design_ss import Margin, Systems
 
 #: Servo state names, in the order of `x_e` (paper Eq. 7).
 SERVO_STATES = ("g_eps", "g_lam", "eps", "rho", "lam", "eps_dot", "rho_dot", "lam_dot")
@@ -101,11 +104,59 @@ class ObserverDesign:
 
 @dataclass(frozen=True)
 class Design:
-    """A complete design from one parameter set: model, servo and observer."""
+    """A complete design from one parameter set: model, servo and observer.
+
+    Sign convention (the paper's): `u = +K x_e`; python-control and MATLAB write `u = -K x`,
+    so their gain is `-K`. `compensation`, `observer_enabled` and `derivative_time_constant`
+    describe the controller the loop runs (for `to_ss` and `margins`)."""
 
     model: LinearModel
     servo: ServoDesign
     observer: ObserverDesign
+    compensation: str = "exact"            #: exact | paper-eq14 | off
+    observer_enabled: bool = True
+    derivative_time_constant: float = 0.01  #: s, the derivative filter without the observer
+    source: str = ""                       #: the scenario or parameter set it comes from
+
+    @property
+    def K(self) -> np.ndarray:
+        """2x8 continuous servo gain, V per unit of SERVO_STATES, paper sign `u = +K x_e`."""
+        return self.servo.K
+
+    @property
+    def K_d(self) -> np.ndarray:
+        """2x8 discrete servo gain for the sample time, paper sign `u[k] = +K_d x_e[k]`."""
+        return self.servo.K_d
+
+    @property
+    def G(self) -> np.ndarray:
+        """7x3 continuous observer gain (paper Eq. 13)."""
+        return self.observer.G
+
+    @property
+    def u0(self) -> float:
+        """Hover voltage per motor, V."""
+        return self.model.u0
+
+    @property
+    def poles(self) -> dict[str, np.ndarray]:
+        """Closed-loop poles: `servo` and `observer` (1/s), `servo_d` and `observer_d` (z)."""
+        return {"servo": self.servo.poles, "servo_d": self.servo.poles_d,
+                "observer": self.observer.poles, "observer_d": self.observer.poles_d}
+
+    def to_ss(self, discrete: bool = False) -> Systems:
+        """python-control StateSpace objects with named signals (see `Systems`)."""
+        from .design_ss import systems
+
+        return systems(self, discrete)
+
+    def margins(self) -> list[Margin]:
+        """Gain and phase margins at the plant input, one channel broken at a time (the other
+        closed), for the sampled-data loop as it runs: discrete plant (ZOH), the controller with
+        its observer (or derivative filter), integrators and compensation."""
+        from .design_ss import loop_margins
+
+        return loop_margins(self)
 
 
 # --- checks ---------------------------------------------------------------------------------
@@ -389,7 +440,7 @@ def design(params_name: str = "nominal", method: str = "riccati", sample_time: f
     servo = lq_servo(model, Q=Q, R=R, sample_time=sample_time, method=method)
     observer = disturbance_observer(model, sample_time=sample_time, method=observer_method,
                                     poles=observer_poles)
-    return Design(model, servo, observer)
+    return Design(model, servo, observer, source="")
 
 
 def _sorted_poles(p: np.ndarray, sample_time: float | None = None) -> np.ndarray:
@@ -405,26 +456,41 @@ def _pole_pairs(p: np.ndarray, sample_time: float | None = None) -> list[list[fl
 def design_report(params_name: str = "nominal", method: str = "riccati",
                   sample_time: float = DEFAULT_SAMPLE_TIME, as_json: bool = False,
                   allow_negative_hover: bool = False) -> str:
-    """Text of `heli3dof design`: K (paper sign), G, u0 and the closed-loop poles, or JSON.
-
-    JSON fields: params, method, sample_time (s), u0 (V), servo_states, observer_states,
-    measured ("eps", "rho", "lam"), K, K_d (2x8, V per state unit), G, M (7x3), and poles as
-    [re, im] pairs: servo_poles (1/s), servo_poles_d, observer_poles (1/s), observer_poles_d.
-    """
+    """`report` of the design of a parameter set with the default weights."""
     d = design(params_name, method=method, sample_time=sample_time, allow_negative_hover=allow_negative_hover)
+    return report(d, as_json).rstrip("\n") + ("\n" if not as_json else "")
+
+
+SIGN_CONVENTION = "u = +K x_e (the paper's sign; python-control and MATLAB write u = -K x, their gain is -K)"
+
+
+def report(d: Design, as_json: bool = False) -> str:
+    """Text of `heli3dof design`: K (paper sign), G, u0, the closed-loop poles and the margins at
+    the plant input; or JSON (ending in a newline).
+
+    JSON fields: source, params, method, sample_time (s), u0 (V), sign_convention, servo_states,
+    observer_states, measured ("eps", "rho", "lam"), K, K_d (2x8, V per state unit), G, M (7x3),
+    poles as [re, im] pairs: servo_poles (1/s), servo_poles_d, observer_poles (1/s),
+    observer_poles_d; observer_enabled, compensation, margins (per broken channel: gain_margin
+    factor and dB, phase_margin_deg, crossover frequencies in rad/s; null: none).
+    """
     s, o = d.servo, d.observer
+    margins = d.margins()
     fields = {
-        "params": d.model.name, "method": s.method, "sample_time": s.sample_time, "u0": d.model.u0,
+        "source": d.source or d.model.name, "params": d.model.name, "method": s.method,
+        "sample_time": s.sample_time, "u0": d.model.u0, "sign_convention": SIGN_CONVENTION,
         "servo_states": list(SERVO_STATES), "observer_states": list(OBSERVER_STATES),
         "measured": ["eps", "rho", "lam"],
         "K": s.K.tolist(), "K_d": s.K_d.tolist(), "G": o.G.tolist(), "M": o.M.tolist(),
         "servo_poles": _pole_pairs(s.poles), "servo_poles_d": _pole_pairs(s.poles_d, s.sample_time),
         "observer_poles": _pole_pairs(o.poles),
         "observer_poles_d": _pole_pairs(o.poles_d, o.sample_time),
+        "observer_enabled": d.observer_enabled, "compensation": d.compensation,
+        "margins": [m.to_dict() for m in margins],
     }
     if as_json:
-        return json.dumps(fields, indent=2)
-    return _text_report(d)
+        return json.dumps(fields, indent=2) + "\n"
+    return _text_report(d, margins)
 
 
 def _gain_table(title: str, K: np.ndarray, cols: Sequence[str], rows: Sequence[str]) -> list[str]:
@@ -443,11 +509,30 @@ def _pole_table(title: str, pc: np.ndarray, pd: np.ndarray, ts: float) -> list[s
     return lines
 
 
-def _text_report(d: Design) -> str:
+def _margin_lines(margins: Sequence[Margin], d: Design) -> list[str]:
+    def num(v: float, fmt: str) -> str:
+        return "none" if not math.isfinite(v) else f"{v:{fmt}}"
+
+    inner = "observer" if d.observer_enabled else "derivative filter"
+    lines = [f"margins at the plant input (sampled-data loop with the {inner}, integrators and "
+             f"compensation '{d.compensation}'; cut at one motor, the other closed):",
+             f"{'channel':<10}{'gain margin':>14}{'(dB)':>10}{'at (rad/s)':>12}{'phase margin':>15}"
+             f"{'at (rad/s)':>12}"]
+    for g in margins:
+        lines.append(f"{g.channel:<10}{num(g.gain_margin, '.4g'):>14}{num(g.gain_margin_db, '.3g'):>10}"
+                     f"{num(g.phase_crossover, '.4g'):>12}{num(g.phase_margin, '.4g') + ' deg':>15}"
+                     f"{num(g.gain_crossover, '.4g'):>12}")
+    lines.append("(a gain margin < 1 is the factor by which a lower gain destabilises the loop)")
+    return lines
+
+
+def _text_report(d: Design, margins: Sequence[Margin]) -> str:
     s, o, m = d.servo, d.observer, d.model
+    source = f"scenario {d.source}, design set '{m.name}'" if d.source else f"parameter set '{m.name}'"
     lines = [
-        f"design of parameter set '{m.name}': LQ servo by {s.method}, observer by {o.method}, "
-        f"sample time {s.sample_time:g} s",
+        f"design of {source}: LQ servo by {s.method}, observer by {o.method}"
+        f"{'' if d.observer_enabled else ' (disabled in the loop)'}, sample time {s.sample_time:g} s",
+        f"sign convention: {SIGN_CONVENTION}",
         f"hover voltage u0 = {m.u0:.6g} V per motor (motor voltage = u0 + u + compensation)",
         "Q = diag(" + ", ".join(f"{v:g}" for v in np.diag(s.Q)) + "),  R = diag("
         + ", ".join(f"{v:g}" for v in np.diag(s.R)) + ")",
@@ -466,5 +551,7 @@ def _text_report(d: Design) -> str:
         *_pole_table("servo closed-loop poles:", s.poles, s.poles_d, s.sample_time),
         "",
         *_pole_table("observer poles:", o.poles, o.poles_d, o.sample_time),
+        "",
+        *_margin_lines(margins, d),
     ]
     return "\n".join(lines) + "\n"

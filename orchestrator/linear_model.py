@@ -4,7 +4,8 @@ State `x = [eps, rho, lam, eps_dot, rho_dot, lam_dot]` (rad, rad/s), input `u = 
 (V, deviation from the hover voltage), disturbance `w_d` (N m, positive pushes the body down).
 About hover (eps = rho = 0, both motors at `u0`) the contract's plant equations give
 
-    x_dot = A x + B u + D w_d,    A = E^-1 A0,  B = E^-1 B0,  D = E^-1 [0 0 0 -1 0 0]^T
+    x_dot = A x + B u + B_w w_d,    y = C x + D u,
+    A = E^-1 A0,  B = E^-1 B0,  B_w = E^-1 [0 0 0 -1 0 0]^T,  D = 0 (2x2)
 
 with `E = diag(1, 1, 1, e1, e2, e3)`. Viscous friction `b_e, b_p, b_t` of the set (0 in the
 paper) enters the diagonal of the velocity rows, so the design model is the Jacobian of the
@@ -34,7 +35,8 @@ class LinearModel:
     A: np.ndarray  #: 6x6
     B: np.ndarray  #: 6x2, per volt of deviation from u0
     C: np.ndarray  #: 2x6, servo outputs (eps, lam)
-    D: np.ndarray  #: 6x1, per N m of w_d
+    D: np.ndarray  #: 2x2 zeros: no feedthrough, so `control.ss(m.A, m.B, m.C, m.D)` is the model
+    B_w: np.ndarray  #: 6x1, per N m of the disturbance w_d
     u0: float  #: hover voltage per motor, V (paper Eq. 2)
     K_t: float  #: thrust factor, N/V
     L_a: float  #: elevation axis to body, m
@@ -76,8 +78,8 @@ def linear_model(params: ParameterSet, allow_negative_hover: bool = False) -> Li
     B0 = np.array([[0, 0], [0, 0], [0, 0], [b1, b1], [b2, -b2], [0, 0]], dtype=float)
     D0 = np.array([[0], [0], [0], [-1.0], [0], [0]])
     return LinearModel(
-        A=np.linalg.solve(E, A0), B=np.linalg.solve(E, B0), C=C_SERVO.copy(),
-        D=np.linalg.solve(E, D0), u0=float(u0), K_t=float(K_t), L_a=float(L_a),
+        A=np.linalg.solve(E, A0), B=np.linalg.solve(E, B0), C=C_SERVO.copy(), D=np.zeros((2, 2)),
+        B_w=np.linalg.solve(E, D0), u0=float(u0), K_t=float(K_t), L_a=float(L_a),
         J_e=float(e1), J_p=float(e2), V_max=float(p["V_max"]), name=params.name)
 
 
@@ -96,7 +98,7 @@ def augmented_system(model: LinearModel) -> tuple[np.ndarray, np.ndarray, np.nda
 
     State `x_d = [x, w_d]`, `w_d` constant in the model; `C_d = [I3 0]` measures the three angles.
     """
-    A_d = np.block([[model.A, model.D], [np.zeros((1, 7))]])
+    A_d = np.block([[model.A, model.B_w], [np.zeros((1, 7))]])
     B_d = np.vstack([model.B, np.zeros((1, 2))])
     C_d = np.hstack([np.eye(3), np.zeros((3, 4))])
     return A_d, B_d, C_d

@@ -167,8 +167,13 @@ def write_scenario_run(out: Path, scenario: Scenario, result: Result, metrics: M
     recorded = result if every == 1 else Result(result.data[::every], result.status, result.message)
     summary = {"scenario": scenario.name, "description": scenario.description,
                "file": str(scenario.file) if scenario.file else None,
+               "set": {k: v for k, v in scenario.changes.items()},
                "compensation": scenario.compensation, **metrics.to_dict(), "wall_time": wall_time}
     write_run(folder, recorded, scenario.output.formats, scenario.output.signals, summary,
-              title=f"{scenario.name}: {scenario.description}" if scenario.description else scenario.name,
-              scenario_file=scenario.file)
+              title=f"{scenario.name}: {scenario.description}" if scenario.description else scenario.name)
+    from .overrides import effective_toml
+
+    text = effective_toml(scenario)  # the scenario that ran: the file, or the file with --set changes
+    with atomic_file(folder / "scenario.toml", "wb") as f:
+        f.write(text)
     return folder

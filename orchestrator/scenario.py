@@ -48,6 +48,7 @@ from .design import (
     DEFAULT_SAMPLE_TIME,
     OBSERVER_METHODS,
     SERVO_METHODS,
+    Design,
     disturbance_observer,
     lq_servo,
 )
@@ -184,6 +185,10 @@ class Scenario:
     output: OutputSpec
     excitations: tuple[ExcitationSpec, ...] = ()
     file: Path | None = field(default=None, compare=False)
+    #: the content it was validated from (the file with any `--set` changes applied)
+    data: Mapping[str, Any] = field(default_factory=dict, compare=False, repr=False)
+    #: the `--set` changes applied to the file, dotted key -> value (empty: the file as it is)
+    changes: Mapping[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
 
 # --- reading one table ----------------------------------------------------------------------
@@ -296,19 +301,50 @@ class _Table:
 
 # --- the sections ---------------------------------------------------------------------------
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file (see docs/scenarios.md)."""
-    file = Path(path)
+def find_scenario(spec: str | Path) -> Path:
+    """A scenario file: the path as given if it exists, else the name of a shipped scenario
+    (`paper-exact`) or a path relative to the shipped folders (`scenarios/paper-exact.toml`,
+    so the README's examples work from any folder and from a regular install)."""
+    from .paths import ROOT, SCENARIOS
+
+    path = Path(spec)
+    if path.exists() or path.is_absolute():
+        return path
+    for candidate in (SCENARIOS / f"{spec}.toml", ROOT / path):
+        if candidate.is_file():
+            return candidate
+    return path
+
+
+def load_scenario(path: str | Path, changes: Mapping[str, Any] | None = None) -> Scenario:
+    """Read and validate a scenario file (see docs/scenarios.md), with `changes` (dotted key ->
+    value, `orchestrator.overrides`) applied first and validated as part of the file."""
+    file = find_scenario(path)
     data = read_toml(file, "scenario file (.toml)")
-    return scenario_from_dict(data, file)
+    return scenario_from_dict(data, file, changes)
 
 
-def scenario_from_dict(data: dict[str, Any], file: Path | None = None) -> Scenario:
+def scenario_from_dict(data: Mapping[str, Any], file: Path | None = None,
+                       changes: Mapping[str, Any] | None = None) -> Scenario:
     """Validate the content of a scenario file (a dict as `tomllib` reads it) into a `Scenario`.
 
     `file` names the source in error messages and is the base of relative paths (without it:
     the current folder, and `name` has no default). Used by `load_scenario` and by batch
-    studies, which build each run's scenario as a dict (see docs/batch.md)."""
+    studies, which build each run's scenario as a dict (see docs/batch.md). `changes` (dotted
+    key -> value) are applied first; a message about one of them says it came from `--set`."""
+    if changes:
+        from .overrides import apply, normalise_key
+
+        data = apply(data, changes, where=f"{file or '(scenario)'} --set")
+        try:
+            return replace(scenario_from_dict(data, file), changes=dict(changes))
+        except ConfigError as exc:
+            keys = {normalise_key(k) for k in changes}
+            if any(exc.key == k or exc.key.startswith(k + ".") or exc.key.startswith(k + "[")
+                   for k in keys):
+                raise ConfigError(f"{file or '(scenario)'} --set", exc.key, exc.value, exc.allowed) from None
+            raise
+    data = dict(data)
     where: Any = file if file is not None else "(scenario)"
     base = file.parent if file is not None else Path.cwd()
     top = _Table(where, "", data)
@@ -340,7 +376,7 @@ def scenario_from_dict(data: dict[str, Any], file: Path | None = None) -> Scenar
     output = _output(top.table("output"), controller.sample_time)
     top.done()
     return Scenario(name, description, stop_time, plant, controller, observer, compensation, elevation,
-                    travel, disturbances, sensor, max_angle, max_rate, output, excitations, file)
+                    travel, disturbances, sensor, max_angle, max_rate, output, excitations, file, data)
 
 
 def _parameter_set(t: _Table, name: str, base: Path, default: Any) -> tuple[ParameterSet, str]:
@@ -690,20 +726,29 @@ def signal(spec: SignalSpec, stop_time: float, plant: ParameterSet | None = None
     return s
 
 
-def build_loop(scenario: Scenario) -> Loop:
-    """Design the controller from the design set and build every block of the run."""
+def scenario_design(scenario: Scenario) -> Design:
+    """The scenario's design: its design set (with overrides), Q, R, sample time, method and
+    observer (designed even when `observer.enabled = false`, for reports)."""
     c, o = scenario.controller, scenario.observer
-    where = scenario.file or scenario.name
     try:
         model = linear_model(c.design_parameters, allow_negative_hover=c.allow_negative_hover)
         servo = lq_servo(model, Q=np.array(c.Q), R=np.array(c.R), sample_time=c.sample_time, method=c.method)
-        observer = None
-        if o.enabled:
-            observer = DisturbanceObserver(disturbance_observer(
-                model, sample_time=c.sample_time, method=o.method, poles=o.poles,
-                process_noise=o.process_noise, measurement_noise=o.measurement_noise))
+        observer = disturbance_observer(
+            model, sample_time=c.sample_time, method=o.method, poles=o.poles,
+            process_noise=o.process_noise, measurement_noise=o.measurement_noise)
     except DesignError as exc:
-        raise DesignError(f"{where}: {exc}") from None
+        raise DesignError(f"{scenario.file or scenario.name}: {exc}") from None
+    return Design(model, servo, observer, compensation=scenario.compensation if o.enabled else "off",
+                  observer_enabled=o.enabled, derivative_time_constant=c.derivative_time_constant,
+                  source=str(scenario.file or scenario.name))
+
+
+def build_loop(scenario: Scenario) -> Loop:
+    """Design the controller from the design set and build every block of the run."""
+    c = scenario.controller
+    d = scenario_design(scenario)
+    model, servo = d.model, d.servo
+    observer = DisturbanceObserver(d.observer) if scenario.observer.enabled else None
     plant = scenario.plant.parameters
     s = scenario.sensor
     disturbances: dict[str, Signal] = {}

@@ -163,6 +163,9 @@ class Study:
     report: ReportSettings
     nominals: tuple[tuple[float, ...], ...] = field(default=(), repr=False)  # per cell, per draw target
     cell_sample_times: tuple[tuple[float, float], ...] = field(default=(), repr=False)  # (Ts, stop)
+    #: the study file's content with the `--set` changes applied, and those changes (dotted key -> value)
+    data: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    changes: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     # --- sizes and names ------------------------------------------------------------------
     @property
@@ -382,15 +385,36 @@ def _flatten(table: Mapping[str, Any], prefix: str = "") -> Iterator[tuple[str, 
 
 # --- reading --------------------------------------------------------------------------------
 
-def load_study(path: str | Path) -> Study:
-    """Read and validate a study file (see docs/batch.md)."""
-    file = Path(path)
+#: Top-level keys of a study file: a `--set` key starting with one changes the study, any other
+#: key changes the base scenario of every run.
+STUDY_KEYS = ("name", "description", "base", "scenario", "set", "matrix", "case", "monte_carlo", "batch",
+              "output", "report")
+
+
+def load_study(path: str | Path, changes: Mapping[str, Any] | None = None) -> Study:
+    """Read and validate a study file (see docs/batch.md), with `changes` (dotted key -> value):
+    keys of the study schema (`monte_carlo.runs`) change the file, other keys (`stop_time`,
+    `disturbance.0.value`) change the base scenario, before [set], [matrix] and the cases."""
+    from .scenario import find_scenario
+
+    file = find_scenario(path)
     data = read_toml(file, "study file (.toml)")
-    return study_from_dict(data, file.resolve())
+    return study_from_dict(data, file.resolve(), changes)
 
 
-def study_from_dict(data: dict[str, Any], file: Path) -> Study:
-    """Validate the content of a study file; `file` names it and is the base of its paths."""
+def study_from_dict(data: dict[str, Any], file: Path, given: Mapping[str, Any] | None = None) -> Study:
+    """Validate the content of a study file; `file` names it and is the base of its paths;
+    `given`: the changes of `load_study`."""
+    from .overrides import apply, normalise_key
+
+    try:
+        study_changes = {k: v for k, v in (given or {}).items()
+                         if parse_key(normalise_key(k))[0][0] in STUDY_KEYS}
+    except ValueError as exc:
+        raise ConfigError(f"{file} --set", "key", list(given or {}), f"dotted keys ({exc})") from None
+    base_changes = {k: v for k, v in (given or {}).items() if k not in study_changes}
+    if study_changes:
+        data = apply(data, study_changes, where=f"{file} --set")
     here = file.parent
     top = _Table(file, "", data)
     name = top.string("name", file.stem, allowed="a name of letters, digits, '.', '_', '-'")
@@ -398,6 +422,8 @@ def study_from_dict(data: dict[str, Any], file: Path) -> Study:
         raise top.fail("name", name, "a name of letters, digits, '.', '_', '-' (it names the output folder)")
     description = top.string("description", "")
     base, scenario_file = _base(top, file)
+    if base_changes:
+        base = apply(base, base_changes, where=f"{file} --set (base scenario)")
     changes = top.table("set")
     _resolve_paths(changes.data, here, file, "set.")
     merge(base, changes.data)
@@ -410,6 +436,7 @@ def study_from_dict(data: dict[str, Any], file: Path) -> Study:
     study = Study(name, description, file, scenario_file, base, tuple(axes), mc, batch, output,
                   _report(top.table("report"), [a.key for a in axes], mc))
     top.done()
+    study = replace(study, data=data, changes=dict(given or {}))
     return _validate_cells(study, bool(changes.data))
 
 

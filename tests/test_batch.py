@@ -196,16 +196,16 @@ def test_a_worker_that_dies_is_replaced_and_only_its_run_is_marked(fifty: tuple[
 
 
 def test_an_exception_in_a_run_is_recorded(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import orchestrator.batch as batch
+    from orchestrator.batch import _WorkerState
 
-    original = batch._WorkerState.loop
+    original = _WorkerState.loop
 
     def failing(self: Any, scenario: Any) -> Any:
         if scenario.compensation == "off":
             raise RuntimeError("a bug in the blocks")
         return original(self, scenario)
 
-    monkeypatch.setattr(batch._WorkerState, "loop", failing)
+    monkeypatch.setattr(_WorkerState, "loop", failing)
     study = load_study(study_file(tmp_path, FAILING.replace('"plant.fmu" = ["builtin", "no/such/plant.fmu"]',
                                                             '"compensation.mode" = ["off", "exact"]'), "bug"))
     outcome = run_batch(study, tmp_path, workers=0, progress=False)

@@ -174,7 +174,7 @@ def test_compensator_volts_in_each_mode(model):
 def test_exact_compensation_cancels_the_torque(model):
     # the two motors' extra thrust torque equals w_d: B u_c + D w_d = 0 on the elevation row
     u_c = blocks.Compensator(model, "exact").step(0.647)
-    assert model.B[3] @ [u_c, u_c] + model.D[3, 0] * 0.647 == pytest.approx(0.0, abs=1e-14)
+    assert model.B[3] @ [u_c, u_c] + model.B_w[3, 0] * 0.647 == pytest.approx(0.0, abs=1e-14)
 
 
 def test_saturation_clamps():

@@ -9,8 +9,21 @@ import numpy as np
 import pytest
 from scipy.linalg import expm, solve_continuous_are, solve_continuous_lyapunov, solve_discrete_lyapunov
 
-from orchestrator import design as des
 from orchestrator.blocks import CLAY_TORQUE, ENCODER_COUNTS, DisturbanceObserver, LQServo, Sensor
+from orchestrator.design import (
+    DEFAULT_MEASUREMENT_NOISE,
+    DEFAULT_OBSERVER_POLES,
+    DEFAULT_PROCESS_NOISE,
+    DEFAULT_Q,
+    DEFAULT_R,
+    design_report,
+    discrete_extended_system,
+    discretise,
+    disturbance_observer,
+    dlq_riccati,
+    lq_lmi,
+    lq_servo,
+)
 from orchestrator.errors import DesignError
 from orchestrator.linear_model import linear_model
 from orchestrator.params import load_parameter_set
@@ -25,12 +38,12 @@ def model():
 
 @pytest.fixture(scope="module")
 def servo(model):
-    return des.lq_servo(model, sample_time=TS)
+    return lq_servo(model, sample_time=TS)
 
 
 @pytest.fixture(scope="module")
 def observer(model):
-    return des.disturbance_observer(model, sample_time=TS)
+    return disturbance_observer(model, sample_time=TS)
 
 
 def _zoh(A: np.ndarray, B: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
@@ -61,7 +74,7 @@ def _extended(model) -> tuple[np.ndarray, np.ndarray]:
 
 def test_riccati_gain_is_lq_optimal_in_the_paper_sign(model, servo):
     A_e, B_e = _extended(model)
-    Q, R, K = des.DEFAULT_Q, des.DEFAULT_R, servo.K
+    Q, R, K = DEFAULT_Q, DEFAULT_R, servo.K
     A_cl = A_e + B_e @ K  # paper: u = K x_e
     assert np.all(np.linalg.eigvals(A_cl).real < 0)
     # cost of this gain (Lyapunov), and the stationarity condition of the optimum
@@ -84,7 +97,7 @@ def test_discrete_riccati_gain_is_optimal_for_the_sampled_loop(model, servo):
     Phi_e[2:, 2:] = Phi
     Gam_e = np.vstack([np.zeros((2, 2)), Gam])
     np.testing.assert_allclose(servo.Phi_e, Phi_e, rtol=1e-10, atol=1e-13)
-    Q, R, K = des.DEFAULT_Q, des.DEFAULT_R, servo.K_d
+    Q, R, K = DEFAULT_Q, DEFAULT_R, servo.K_d
     A_cl = Phi_e + Gam_e @ K
     assert np.abs(np.linalg.eigvals(A_cl)).max() < 1.0
     np.testing.assert_allclose(np.sort_complex(servo.poles_d), np.sort_complex(np.linalg.eigvals(A_cl)))
@@ -97,7 +110,7 @@ def test_discrete_riccati_gain_is_optimal_for_the_sampled_loop(model, servo):
 
 def test_lmi_gain_equals_riccati_gain(model, servo):
     pytest.importorskip("cvxpy")
-    lmi = des.lq_servo(model, sample_time=TS, method="lmi")
+    lmi = lq_servo(model, sample_time=TS, method="lmi")
     rel_c, rel_d = _rel(lmi.K, servo.K), _rel(lmi.K_d, servo.K_d)
     assert rel_c < 1e-3, rel_c
     assert rel_d < 1e-3, rel_d
@@ -108,29 +121,29 @@ def test_lmi_gain_equals_riccati_gain(model, servo):
 def test_lmi_discrete_at_a_coarse_sample_time(model):
     pytest.importorskip("cvxpy")
     ts = 0.02
-    Phi_e, Gam_e = des.discrete_extended_system(model, ts)
-    K_lmi = des.lq_lmi(Phi_e, Gam_e, des.DEFAULT_Q, des.DEFAULT_R, sample_time=ts)
-    K_ric = des.dlq_riccati(Phi_e, Gam_e, des.DEFAULT_Q, des.DEFAULT_R)
+    Phi_e, Gam_e = discrete_extended_system(model, ts)
+    K_lmi = lq_lmi(Phi_e, Gam_e, DEFAULT_Q, DEFAULT_R, sample_time=ts)
+    K_ric = dlq_riccati(Phi_e, Gam_e, DEFAULT_Q, DEFAULT_R)
     assert _rel(K_lmi, K_ric) < 1e-3
 
 
 def test_missing_lmi_extra_gives_a_clear_message(model, monkeypatch):
     monkeypatch.setitem(sys.modules, "cvxpy", None)  # import cvxpy -> ImportError
     with pytest.raises(DesignError, match=r"heli3dof\[lmi\]"):
-        des.lq_servo(model, sample_time=TS, method="lmi")
+        lq_servo(model, sample_time=TS, method="lmi")
 
 
 def test_missing_clarabel_gives_a_clear_message(model, monkeypatch):
     cp = pytest.importorskip("cvxpy")
     monkeypatch.setattr(cp, "installed_solvers", lambda: ["SCS"])
     with pytest.raises(DesignError, match=r"Clarabel.*heli3dof\[lmi\]"):
-        des.lq_servo(model, sample_time=TS, method="lmi")
+        lq_servo(model, sample_time=TS, method="lmi")
 
 
 # --- observer -------------------------------------------------------------------------------
 
 def test_observer_poles_continuous_and_discrete(model, observer):
-    p = np.array(des.DEFAULT_OBSERVER_POLES)
+    p = np.array(DEFAULT_OBSERVER_POLES)
     A_d, C_d = observer.A_d, observer.C_d
     poles = np.linalg.eigvals(A_d - observer.G @ C_d)  # eigenvalues of a non-normal matrix: ~1e-7
     np.testing.assert_allclose(np.sort(poles.real), np.sort(p), rtol=1e-6)
@@ -148,18 +161,18 @@ def test_observer_poles_continuous_and_discrete(model, observer):
 
 def test_observer_complex_poles(model):
     p = [-6 + 3j, -6 - 3j, -9, -10, -11 + 1j, -11 - 1j, -14]
-    o = des.disturbance_observer(model, sample_time=0.01, poles=p)
+    o = disturbance_observer(model, sample_time=0.01, poles=p)
     np.testing.assert_allclose(np.sort_complex(o.poles), np.sort_complex(np.array(p)), rtol=1e-6)
     np.testing.assert_allclose(np.sort_complex(o.poles_d), np.sort_complex(np.exp(np.array(p) * 0.01)),
                                rtol=1e-8)
 
 
 def test_kalman_observer_is_the_steady_state_filter(model):
-    o = des.disturbance_observer(model, sample_time=TS, method="kalman")
+    o = disturbance_observer(model, sample_time=TS, method="kalman")
     assert np.all(o.poles.real < 0) and np.abs(o.poles_d).max() < 1.0
     # continuous: G = P C^T V^-1 with P of the filter Riccati equation (scipy, dual form)
-    W = np.diag(des.DEFAULT_PROCESS_NOISE)
-    V = np.diag(des.DEFAULT_MEASUREMENT_NOISE) * TS
+    W = np.diag(DEFAULT_PROCESS_NOISE)
+    V = np.diag(DEFAULT_MEASUREMENT_NOISE) * TS
     Gn = np.zeros((7, 4))
     Gn[3:, :] = np.eye(4)
     P = solve_continuous_are(o.A_d.T, o.C_d.T, Gn @ W @ Gn.T, V)
@@ -173,7 +186,7 @@ def test_kalman_observer_is_the_steady_state_filter(model):
 def _closed_loop_estimate(model, servo, obs_design, quantise: bool,
                           t_end: float) -> tuple[np.ndarray, np.ndarray]:
     """Linear plant (expm ZOH), sensor, observer, servo on the estimate; constant w_d from t = 0."""
-    Phi, Gam = _zoh(model.A, np.hstack([model.B, model.D]), TS)
+    Phi, Gam = _zoh(model.A, np.hstack([model.B, model.B_w]), TS)
     sensor = Sensor(ENCODER_COUNTS if quantise else None)
     obs, ctl = DisturbanceObserver(obs_design), LQServo(servo)
     x, u, r = np.zeros(6), np.zeros(2), np.zeros(2)
@@ -200,7 +213,7 @@ def test_observer_converges_in_a_time_set_by_its_poles(model, servo, observer):
     # slowest pole -8 1/s: exp(-8 t) reaches 1 % at 0.58 s; the sum of modes takes a little longer
     assert 0.5 < t1 < 1.2, t1
     assert abs(w[-1] - CLAY_TORQUE) < 1e-5
-    fast = des.disturbance_observer(model, sample_time=TS, poles=2 * np.array(des.DEFAULT_OBSERVER_POLES))
+    fast = disturbance_observer(model, sample_time=TS, poles=2 * np.array(DEFAULT_OBSERVER_POLES))
     t2 = _settling_time(*_closed_loop_estimate(model, servo, fast, quantise=False, t_end=1.0))
     assert 1.7 < t1 / t2 < 2.3, (t1, t2)  # twice as fast poles, twice as fast
 
@@ -233,7 +246,7 @@ def test_observer_converges_with_encoder_quantisation(model, servo, observer):
 ])
 def test_servo_bad_input(model, kwargs, match):
     with pytest.raises(DesignError, match=match):
-        des.lq_servo(model, **kwargs)
+        lq_servo(model, **kwargs)
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -249,22 +262,22 @@ def test_servo_bad_input(model, kwargs, match):
 ])
 def test_observer_bad_input(model, kwargs, match):
     with pytest.raises(DesignError, match=match):
-        des.disturbance_observer(model, **kwargs)
+        disturbance_observer(model, **kwargs)
 
 
 def test_discretise_bad_sample_time(model):
     with pytest.raises(DesignError, match="sample_time"):
-        des.discretise(model.A, model.B, -0.1)
+        discretise(model.A, model.B, -0.1)
 
 
 # --- report ---------------------------------------------------------------------------------
 
 def test_design_report_text_and_json(servo, observer):
-    text = des.design_report("nominal", "riccati", TS, as_json=False)
+    text = design_report("nominal", "riccati", TS, as_json=False)
     assert "u0 = 4.20386 V" in text
     for word in ("servo gain K", "observer gain G", "servo closed-loop poles", "observer poles", "g_eps"):
         assert word in text
-    data = json.loads(des.design_report("nominal", "riccati", TS, as_json=True))
+    data = json.loads(design_report("nominal", "riccati", TS, as_json=True))
     assert data["u0"] == pytest.approx(4.2039, abs=1e-4)
     assert data["sample_time"] == TS and data["method"] == "riccati"
     assert np.array(data["K"]).shape == (2, 8) and np.array(data["G"]).shape == (7, 3)
@@ -276,4 +289,4 @@ def test_design_report_text_and_json(servo, observer):
 
 def test_design_report_refuses_negative_hover():
     with pytest.raises(DesignError, match="allow_negative_hover"):
-        des.design_report("quanser-catalog", "riccati", TS, as_json=False)
+        design_report("quanser-catalog", "riccati", TS, as_json=False)

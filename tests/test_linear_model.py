@@ -46,7 +46,7 @@ def test_design_model_is_the_jacobian_of_the_plant_at_hover(overrides):
     A, B, D = _jacobian(p.values, m.u0)
     np.testing.assert_allclose(m.A, A, rtol=1e-7, atol=1e-8)
     np.testing.assert_allclose(m.B, B, rtol=1e-7, atol=1e-8)
-    np.testing.assert_allclose(m.D, D, rtol=1e-7, atol=1e-8)
+    np.testing.assert_allclose(m.B_w, D, rtol=1e-7, atol=1e-8)
 
 
 def test_nominal_figures_of_the_contract():
@@ -61,7 +61,7 @@ def test_nominal_figures_of_the_contract():
     assert m.A[5, 1] == pytest.approx(-2 * u0 * 0.1188 * 0.66 / J_e, rel=1e-12)
     assert m.B[3, 0] == pytest.approx(0.1188 * 0.66 / J_e, rel=1e-12)
     assert m.B[4, 1] == pytest.approx(-0.1188 * 0.175 / J_p, rel=1e-12)
-    assert m.D[3, 0] == pytest.approx(-1 / J_e, rel=1e-12)
+    assert m.B_w[3, 0] == pytest.approx(-1 / J_e, rel=1e-12)
 
 
 def test_negative_hover_is_refused_unless_asked():
@@ -87,7 +87,7 @@ def test_extended_and_augmented_systems():
     A_d, B_d, C_d = augmented_system(m)
     xd = np.concatenate([x, [0.647]])
     dxd = A_d @ xd
-    np.testing.assert_allclose(dxd[:6], m.A @ x + m.D[:, 0] * 0.647)
+    np.testing.assert_allclose(dxd[:6], m.A @ x + m.B_w[:, 0] * 0.647)
     assert dxd[3] == pytest.approx(-0.647 / m.J_e + m.A[3] @ x)  # w_d > 0 pushes down
     assert dxd[6] == 0.0
     np.testing.assert_array_equal(B_d[6], 0.0)
