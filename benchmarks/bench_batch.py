@@ -153,6 +153,39 @@ def throughput(runs: int, stop_time: float, repeats: int, work: Path) -> dict[st
             "repetitions": repeats, "figures": figures, "summaries_identical": identical}
 
 
+# --- a small study on every worker -----------------------------------------------------------
+
+PLANT_SWAP = ROOT / "scenarios" / "studies" / "plant-swap.toml"
+SMALL_STUDY_TARGET = 0.65
+
+
+def plant_swap(repeats: int, work: Path) -> dict[str, Any]:
+    """The shipped plant-swap study (8 runs, 4 plants) with 1 and with 2 workers, interleaved:
+    the whole `run_batch` call (worker start-up included), and how busy each worker was."""
+    from orchestrator.batch import run_batch
+    from orchestrator.study import load_study
+
+    samples: dict[int, list[dict[str, Any]]] = {1: [], 2: []}
+    for rep in range(repeats):
+        for workers in (1, 2):
+            o = run_batch(load_study(PLANT_SWAP), work / f"swap-{workers}-{rep}", workers=workers,
+                          progress=False, figures=False)
+            assert o.computed == o.runs and not o.failed, o.statuses
+            samples[workers].append({"total_s": o.elapsed, "compute_s": o.compute_time, "tasks": o.tasks,
+                                     "task_size": o.task_size, "workers_used": len(o.worker_tasks),
+                                     "worker_tasks": sorted(o.worker_tasks.values()),
+                                     "utilisation": o.utilisation})
+            print(f"  plant-swap, {workers} worker(s), rep {rep + 1}: {o.elapsed:.2f} s in all, "
+                  f"{o.compute_time:.2f} s computing, tasks per worker {sorted(o.worker_tasks.values())}, "
+                  f"utilisation {o.utilisation:.2f}", flush=True)
+    med = {w: {k: statistics.median(x[k] for x in s) for k in ("total_s", "compute_s", "utilisation")}
+           for w, s in samples.items()}
+    return {"runs": 8, "repetitions": repeats, "median": {str(w): v for w, v in med.items()},
+            "ratio_total": med[2]["total_s"] / med[1]["total_s"],
+            "ratio_compute": med[2]["compute_s"] / med[1]["compute_s"],
+            "samples": {str(w): s for w, s in samples.items()}}
+
+
 # --- memory -----------------------------------------------------------------------------------
 
 def _sampler(stop: threading.Event, peak: dict[str, float]) -> None:
@@ -232,6 +265,17 @@ def targets(t: dict[str, Any], big: dict[str, Any]) -> list[dict[str, Any]]:
          "main process and of each worker below 300 MB", "value": worst, "target": f"< {RSS_LIMIT_MB:g} MB",
          "met": worst < RSS_LIMIT_MB},
     ]
+    return out
+
+
+def swap_target(swap: dict[str, Any]) -> dict[str, Any]:
+    v = swap["ratio_total"]
+    return {"key": "plant_swap_2_vs_1", "text": "plant-swap (8 runs) with 2 workers: wall time (whole batch) "
+            "at most 0.65x that of 1 worker", "value": v, "target": f"<= {SMALL_STUDY_TARGET}",
+            "met": v <= SMALL_STUDY_TARGET}
+
+
+def verdicts(out: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for x in out:
         x["verdict"] = "met" if x["met"] else "MISSED"
     return out
@@ -276,6 +320,24 @@ def markdown(r: dict[str, Any]) -> str:
         lines.append(f"| {x['runs']:,} | {x['main_after_imports_mb']:.0f} | {x['main_peak_mb']:.0f} | "
                      f"{', '.join(f'{v:.0f}' for v in x['workers_peak_mb'])} | {x['worker_processes']} | "
                      f"{rss_sum:.0f} | {pss_sum:.0f} | {x['runs_per_s']:.0f} | {x['total_s']:.1f} |")
+    swap = r.get("plant_swap")
+    if swap:
+        m1, m2 = swap["median"]["1"], swap["median"]["2"]
+        last = swap["samples"]["2"][-1]
+        lines += ["", "## A small study on every worker", "",
+                  "`scenarios/studies/plant-swap.toml` (8 runs of the 30 s paper experiment on four "
+                  f"plants), the whole batch with 1 and with 2 workers, interleaved, median of "
+                  f"{swap['repetitions']}: tasks are "
+                  f"sized from the runs and the workers (`batch.task_size`: {last['task_size']} run(s) per "
+                  f"task, {last['tasks']} tasks), so both workers get work "
+                  f"(tasks per worker {last['worker_tasks']}; `batch.json` records `worker_tasks`, "
+                  "`worker_busy_s` and `worker_utilisation`).", "",
+                  "| workers | s in all | s computing | worker utilisation |",
+                  "| ---: | ---: | ---: | ---: |",
+                  f"| 1 | {m1['total_s']:.2f} | {m1['compute_s']:.2f} | {m1['utilisation']:.2f} |",
+                  f"| 2 | {m2['total_s']:.2f} | {m2['compute_s']:.2f} | {m2['utilisation']:.2f} |", "",
+                  f"2 workers / 1 worker: {swap['ratio_total']:.2f} of the wall time in all, "
+                  f"{swap['ratio_compute']:.2f} of the computing time."]
     lines += ["", "## Targets", "", "| target | value | wanted | verdict |", "| --- | ---: | ---: | --- |"]
     for x in r["targets"]:
         unit = " MB" if "rss" in x["key"] else ""
@@ -295,6 +357,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="small studies, one repetition (a smoke run)")
     parser.add_argument("--out", default=str(HERE / "batch_results.json"),
                         help="JSON file (the .md beside it)")
+    parser.add_argument("--only-plant-swap", action="store_true",
+                        help="measure the plant-swap section alone and update it in the existing results")
     parser.add_argument("--memory-child", type=int, metavar="RUNS", help=argparse.SUPPRESS)
     parser.add_argument("--workers", type=int, default=2, help=argparse.SUPPRESS)
     parser.add_argument("--work", help=argparse.SUPPRESS)
@@ -310,8 +374,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     library()
     quick = args.quick
     machine = machine_info()
+    out = Path(args.out)
+    if args.only_plant_swap:
+        results = json.loads(out.read_text())
+        with tempfile.TemporaryDirectory(prefix="heli3dof-bench-batch-") as tmp:
+            results["plant_swap"] = plant_swap(1 if quick else 3, Path(tmp))
+        results["plant_swap"]["machine"] = machine
+        results["targets"] = verdicts([x for x in results["targets"] if x["key"] != "plant_swap_2_vs_1"]
+                                      + [swap_target(results["plant_swap"])])
+        out.write_text(json.dumps(results, indent=2) + "\n")
+        out.with_suffix(".md").write_text(markdown(results))
+        print(f"results: {out}, {out.with_suffix('.md')}")
+        return 0
     with tempfile.TemporaryDirectory(prefix="heli3dof-bench-batch-") as tmp:
         work = Path(tmp)
+        print("plant-swap: 8 runs, 1 and 2 workers", flush=True)
+        swap = plant_swap(1 if quick else 3, work)
         runs, stop, repeats = (192, 2.0, 1) if quick else (960, 5.0, 3)
         print(f"throughput: {runs} runs of {stop:g} s, {repeats} repetition(s)", flush=True)
         t = throughput(runs, stop, repeats, work)
@@ -326,13 +404,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                   f"{mem[label]['runs_per_s']:.0f} runs/s", flush=True)
     mem["main_growth_kb_per_run"] = ((mem["large"]["main_peak_mb"] - mem["small"]["main_peak_mb"]) * 1024.0
                                      / (mem["large"]["runs"] - mem["small"]["runs"]))
-    results = {"mode": "quick" if quick else "full", "machine": machine, "throughput": t, "memory": mem}
-    results["targets"] = targets(t, mem["large"])
+    results = {"mode": "quick" if quick else "full", "machine": machine, "throughput": t, "memory": mem,
+               "plant_swap": swap}
+    results["targets"] = verdicts([*targets(t, mem["large"]), swap_target(swap)])
     for x in results["targets"]:
         print(f"{x['verdict']:>7}  {x['text']}: {x['value']:.3g} (target {x['target']})")
     if not t["summaries_identical"]:
         print(" FAILED  the three configurations wrote different summaries")
-    out = Path(args.out)
     out.write_text(json.dumps(results, indent=2) + "\n")
     out.with_suffix(".md").write_text(markdown(results))
     print(f"results: {out}, {out.with_suffix('.md')}")

@@ -850,6 +850,12 @@ class BatchOutcome:
     peak_rss_workers_mb: dict[int, float] = field(default_factory=dict)
     files: list[Path] = field(default_factory=list)
     compute_time: float = 0.0        # s: running the tasks, without starting the workers
+    task_size: int = 0               # runs per task, at most (`task_size`)
+    tasks: int = 0                   # tasks computed
+    worker_busy_s: dict[int, float] = field(default_factory=dict)  # pid -> s spent in tasks
+    worker_tasks: dict[int, int] = field(default_factory=dict)     # pid -> tasks done
+    #: distinct failure reasons: (status, message) -> (count, first run id), in order of first sight
+    failures: dict[tuple[str, str], tuple[int, str]] = field(default_factory=dict)
 
     @property
     def compute_runs_per_second(self) -> float:
@@ -858,6 +864,12 @@ class BatchOutcome:
     @property
     def failed(self) -> int:
         return sum(self.statuses.get(s, 0) for s in FAILED)
+
+    @property
+    def utilisation(self) -> float:
+        """Time the workers spent in tasks over workers x compute time (1: every worker always busy)."""
+        slots = self.workers * self.compute_time
+        return sum(self.worker_busy_s.values()) / slots if slots > 0 else 0.0
 
     @property
     def runs_per_second(self) -> float:
@@ -913,6 +925,19 @@ def run_key(study: Study, index: int, fmu_digests: dict[int, str]) -> str:
     return hashlib.sha256(json.dumps(material, sort_keys=True, default=str).encode()).hexdigest()
 
 
+#: Tasks per worker the runs are cut into, at least (balance, and progress in small steps).
+TASKS_PER_WORKER = 4
+
+
+def task_size(runs: int, workers: int, group_size: int) -> int:
+    """Runs per task: `runs` spread over at least TASKS_PER_WORKER tasks per worker, so that
+    every worker gets work and the progress moves in small steps, but no more than
+    `group_size` (the lockstep group, whose speed-up saturates there): 8 runs on 2 workers are
+    8 tasks of 1; 200 runs, tasks of 16."""
+    per_task = math.ceil(runs / (max(1, workers) * TASKS_PER_WORKER))
+    return max(1, min(group_size, per_task))
+
+
 def _tasks(keys: Sequence[str], todo: Sequence[bool], size: int) -> Iterator[Task]:
     """Consecutive chunks of the run list (deterministic), each reduced to its runs still to do."""
     task_id = 0
@@ -953,8 +978,7 @@ def run_batch(study: Study, out: Path, workers: int = 1, backend: str = "process
     elif workers <= 0:
         engine = InlineBackend(study, settings)
     else:
-        size = study.batch.group_size
-        n_tasks = sum(any(todo[i:i + size]) for i in range(0, len(todo), size))
+        n_tasks = math.ceil(computed / task_size(computed, workers, study.batch.group_size))
         engine = ProcessBackend(study, settings, min(workers, max(1, n_tasks)))
     statuses: dict[str, int] = {}
     for k, t in zip(keys, todo, strict=True):
@@ -962,14 +986,31 @@ def run_batch(study: Study, out: Path, workers: int = 1, backend: str = "process
             s = store.status(k) or "?"
             statuses[s] = statuses.get(s, 0) + 1
     worker_rss: dict[int, float] = {}
+    busy: dict[int, float] = {}
+    task_count: dict[int, int] = {}
+    failures: dict[tuple[str, str], tuple[int, str]] = {}
+
+    def failure(row: dict[str, Any]) -> None:
+        if row.get("status") in FAILED:
+            reason = (str(row["status"]), str(row.get("message", "")))
+            count, first = failures.get(reason, (0, str(row.get("run_id", "?"))))
+            failures[reason] = (count + 1, first)
+
+    for k, t in zip(keys, todo, strict=True):
+        if not t and store.status(k) in FAILED:
+            failure(store.row(k) or {"status": store.status(k)})
+    size = task_size(computed, workers if backend == "process" else max(1, workers), study.batch.group_size)
     bar = _progress(study, progress, len(keys), len(keys) - computed, statuses)
 
     def done(task: Task, result: TaskResult) -> None:
         store.write(task.items[0][0], result.rows)
         for row in result.rows:
             statuses[row["status"]] = statuses.get(row["status"], 0) + 1
+            failure(row)
         if result.pid:
             worker_rss[result.pid] = max(worker_rss.get(result.pid, 0.0), result.max_rss_kb / 1024.0)
+            busy[result.pid] = busy.get(result.pid, 0.0) + result.wall_time
+            task_count[result.pid] = task_count.get(result.pid, 0) + 1
         if bar is not None:
             bar.set_postfix_str(_postfix(statuses), refresh=False)
             bar.update(len(result.rows))
@@ -979,7 +1020,7 @@ def run_batch(study: Study, out: Path, workers: int = 1, backend: str = "process
         if computed:
             with engine:
                 started = time.perf_counter()
-                engine.run(_tasks(keys, todo, study.batch.group_size), done)
+                engine.run(_tasks(keys, todo, size), done)
                 compute_time = time.perf_counter() - started
     finally:
         if bar is not None:
@@ -993,7 +1034,8 @@ def run_batch(study: Study, out: Path, workers: int = 1, backend: str = "process
         files += write_figures(folder, study)
     outcome = BatchOutcome(folder, len(keys), computed, len(keys) - computed, statuses, elapsed,
                            engine.name, getattr(engine, "workers", workers), _max_rss_kb() / 1024.0,
-                           worker_rss, files, compute_time)
+                           worker_rss, files, compute_time, size, sum(task_count.values()), busy, task_count,
+                           failures)
     _write_info(folder, study, outcome)
     return outcome
 
@@ -1038,6 +1080,12 @@ def _write_info(folder: Path, study: Study, o: BatchOutcome) -> None:
         "backend": o.backend, "workers": o.workers, "peak_rss_main_mb": o.peak_rss_main_mb,
         "peak_rss_workers_mb": {str(k): v for k, v in o.peak_rss_workers_mb.items()},
         "files": [str(p.relative_to(folder)) for p in o.files if p.is_relative_to(folder)],
+        "task_size": o.task_size, "tasks": o.tasks,
+        "worker_busy_s": {str(k): v for k, v in o.worker_busy_s.items()},
+        "worker_tasks": {str(k): v for k, v in o.worker_tasks.items()},
+        "worker_utilisation": o.utilisation,
+        "failures": [{"status": st, "message": msg, "count": n, "first_run": first}
+                     for (st, msg), (n, first) in o.failures.items()],
     })
 
 
@@ -1088,6 +1136,8 @@ def batch_main(args: argparse.Namespace) -> int:
     counts = ", ".join(f"{n} {s}" for s, n in sorted(o.statuses.items()))
     print(f"{study.name}: {o.runs} runs ({counts}); {o.computed} computed now with {o.backend} x "
           f"{o.workers}, {o.reused} from disk, {o.elapsed:.1f} s ({o.runs_per_second:.1f} runs/s)")
+    for (status, message), (n, first) in o.failures.items():
+        print(f"  {n} {status}: {message} (e.g. run {first})")
     print(f"  summary: {o.folder / SUMMARY}")
     for path in o.files:
         if path.suffix in (".png", ".svg"):

@@ -199,3 +199,12 @@ def test_info_lists_parameters_types_and_platforms(fmus: dict[int, str],
         for name, start in parameter_defaults().items():
             assert float(rows[name][2]) == pytest.approx(start), name
         assert "Thrust factor" in text and "N/V" in text
+
+
+def test_task_size_spreads_small_studies_over_every_worker() -> None:
+    from orchestrator.batch import task_size
+
+    assert task_size(8, 2, 16) == 1          # plant-swap: 8 tasks, both workers busy
+    assert task_size(18, 2, 16) == 3         # 6 tasks of 3 (was 16 + 2)
+    assert task_size(200, 2, 16) == 16       # large studies keep the lockstep groups
+    assert task_size(5, 0, 16) == 2          # inline: as one worker
