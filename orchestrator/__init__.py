@@ -15,7 +15,18 @@ Installed and imported as `heli3dof` (the source folder is orchestrator/). The s
 
 from __future__ import annotations
 
+import sys as _sys
+
 __version__ = "0.1.0"
+
+# One copy of the package: it is `heli3dof` (the folder orchestrator/ is its source). Imported a
+# second time under the folder's name (from the checkout's root), its classes and caches would
+# be distinct from the first copy's.
+for _name in ("heli3dof", "orchestrator"):
+    _other = _sys.modules.get(_name)
+    if _name != __name__ and _other is not None and getattr(_other, "__file__", None) == __file__:
+        raise ImportError(f"this package is already imported as '{_name}'; import it as 'heli3dof' only "
+                          "(the folder orchestrator/ is the package heli3dof)")
 
 __all__ = [
     "ConfigError", "Design", "DesignError", "FMUError", "Heli3DoFError", "Result", "Scenario", "__version__",

@@ -43,6 +43,7 @@ import json
 import logging
 import math
 import os
+import re
 import sys
 import threading
 import time
@@ -854,8 +855,9 @@ class BatchOutcome:
     tasks: int = 0                   # tasks computed
     worker_busy_s: dict[int, float] = field(default_factory=dict)  # pid -> s spent in tasks
     worker_tasks: dict[int, int] = field(default_factory=dict)     # pid -> tasks done
-    #: distinct failure reasons: (status, message) -> (count, first run id), in order of first sight
-    failures: dict[tuple[str, str], tuple[int, str]] = field(default_factory=dict)
+    #: distinct failure reasons (`failure_reason`): (status, reason) -> (count, first run id, its
+    #: message), in order of first sight
+    failures: dict[tuple[str, str], tuple[int, str, str]] = field(default_factory=dict)
 
     @property
     def compute_runs_per_second(self) -> float:
@@ -925,6 +927,15 @@ def run_key(study: Study, index: int, fmu_digests: dict[int, str]) -> str:
     return hashlib.sha256(json.dumps(material, sort_keys=True, default=str).encode()).hexdigest()
 
 
+_NUMBER = re.compile(r"(?<![\w.])[-+]?(?:\d+\.\d*|\.\d+|\d{2,})(?:[eE][-+]?\d+)?(?![\w.])")
+
+
+def failure_reason(message: str) -> str:
+    """A failure message with its run-specific numbers (a drawn value, a time) replaced by '#':
+    the runs that failed for the same reason have the same one."""
+    return _NUMBER.sub("#", message)
+
+
 #: Tasks per worker the runs are cut into, at least (balance, and progress in small steps).
 TASKS_PER_WORKER = 4
 
@@ -936,6 +947,31 @@ def task_size(runs: int, workers: int, group_size: int) -> int:
     8 tasks of 1; 200 runs, tasks of 16."""
     per_task = math.ceil(runs / (max(1, workers) * TASKS_PER_WORKER))
     return max(1, min(group_size, per_task))
+
+
+#: Relative cost per step of a run on a plant FMU that is not ours (e.g. a PythonFMU plant: its
+#: steps run Python code), for the order of the tasks.
+FOREIGN_PLANT_COST = 10.0
+
+
+def run_costs(study: Study) -> list[float]:
+    """An estimate of each run's cost (its steps, more on a plant FMU that is not ours), so that
+    the tasks can be sent longest first: a few slow runs then start at once on different workers
+    instead of queueing behind each other at the end."""
+    from .scenario import BUILTIN_FMUS
+
+    per_cell = []
+    for cell in range(study.n_cells):
+        ts, stop = study.cell_sample_times[cell] if study.cell_sample_times else (1e-3, 1.0)
+        plant = study.cell_data(cell).get("plant", {})
+        fmu = plant.get("fmu", "builtin") if isinstance(plant, dict) else "builtin"
+        per_cell.append(stop / ts * (1.0 if fmu in BUILTIN_FMUS else FOREIGN_PLANT_COST))
+    return [per_cell[i // study.n_samples] for i in range(study.n_runs)]
+
+
+def longest_first(tasks: Iterable[Task], costs: Sequence[float]) -> list[Task]:
+    """The tasks by decreasing estimated cost (ties keep their order)."""
+    return sorted(tasks, key=lambda t: -sum(costs[i] for i, _ in t.items))
 
 
 def _tasks(keys: Sequence[str], todo: Sequence[bool], size: int) -> Iterator[Task]:
@@ -988,13 +1024,14 @@ def run_batch(study: Study, out: Path, workers: int = 1, backend: str = "process
     worker_rss: dict[int, float] = {}
     busy: dict[int, float] = {}
     task_count: dict[int, int] = {}
-    failures: dict[tuple[str, str], tuple[int, str]] = {}
+    failures: dict[tuple[str, str], tuple[int, str, str]] = {}
 
     def failure(row: dict[str, Any]) -> None:
         if row.get("status") in FAILED:
-            reason = (str(row["status"]), str(row.get("message", "")))
-            count, first = failures.get(reason, (0, str(row.get("run_id", "?"))))
-            failures[reason] = (count + 1, first)
+            message = str(row.get("message", ""))
+            reason = (str(row["status"]), failure_reason(message))
+            count, first, text = failures.get(reason, (0, str(row.get("run_id", "?")), message))
+            failures[reason] = (count + 1, first, text)
 
     for k, t in zip(keys, todo, strict=True):
         if not t and store.status(k) in FAILED:
@@ -1020,7 +1057,7 @@ def run_batch(study: Study, out: Path, workers: int = 1, backend: str = "process
         if computed:
             with engine:
                 started = time.perf_counter()
-                engine.run(_tasks(keys, todo, size), done)
+                engine.run(longest_first(_tasks(keys, todo, size), run_costs(study)), done)
                 compute_time = time.perf_counter() - started
     finally:
         if bar is not None:
@@ -1084,8 +1121,8 @@ def _write_info(folder: Path, study: Study, o: BatchOutcome) -> None:
         "worker_busy_s": {str(k): v for k, v in o.worker_busy_s.items()},
         "worker_tasks": {str(k): v for k, v in o.worker_tasks.items()},
         "worker_utilisation": o.utilisation,
-        "failures": [{"status": st, "message": msg, "count": n, "first_run": first}
-                     for (st, msg), (n, first) in o.failures.items()],
+        "failures": [{"status": st, "reason": reason, "count": n, "first_run": first, "first_message": text}
+                     for (st, reason), (n, first, text) in o.failures.items()],
     })
 
 
@@ -1136,8 +1173,8 @@ def batch_main(args: argparse.Namespace) -> int:
     counts = ", ".join(f"{n} {s}" for s, n in sorted(o.statuses.items()))
     print(f"{study.name}: {o.runs} runs ({counts}); {o.computed} computed now with {o.backend} x "
           f"{o.workers}, {o.reused} from disk, {o.elapsed:.1f} s ({o.runs_per_second:.1f} runs/s)")
-    for (status, message), (n, first) in o.failures.items():
-        print(f"  {n} {status}: {message} (e.g. run {first})")
+    for (status, _), (n, first, text) in o.failures.items():
+        print(f"  {n} {status}{' like' if n > 1 else ''}: run {first}: {text}")
     print(f"  summary: {o.folder / SUMMARY}")
     for path in o.files:
         if path.suffix in (".png", ".svg"):

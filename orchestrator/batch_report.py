@@ -46,6 +46,75 @@ UNITS = {"t_end": "s", "onset": "s", "peak_elevation_deviation": "rad", "peak_ti
          "final_w_d": "N·m", "peak_voltage": "V", "time_saturated": "s"}
 
 
+#: Metrics in words, for axis labels.
+METRIC_WORDS = {"peak_elevation_deviation": "peak elevation deviation", "peak_time": "time of the peak",
+                "elevation_dip": "elevation dip", "settling_band": "settling band",
+                "settling_time": "settling time",
+                "final_w_d_est": "final w_d estimate", "final_w_d": "final applied w_d",
+                "peak_voltage": "peak |motor voltage|", "time_saturated": "time at the voltage limit",
+                "t_end": "end of the run", "onset": "disturbance onset"}
+#: Scenario keys in words, with their units.
+KEY_WORDS = {"stop_time": ("stop time", "s"), "controller.sample_time": ("controller sample time", "s"),
+             "controller.method": ("LQ design method", ""), "compensation.mode": ("compensation mode", ""),
+             "observer.poles": ("observer poles", "1/s"), "observer.method": ("observer method", ""),
+             "observer.enabled": ("observer on", ""), "sensor.noise_std": ("encoder noise, std", "rad"),
+             "sensor.quantise": ("encoder quantisation", ""),
+             "reference.elevation": ("elevation reference", "rad"),
+             "reference.travel": ("travel reference", "rad"), "plant.fmu": ("plant FMU", ""),
+             "plant.parameters": ("plant parameter set", ""),
+             "design.parameters": ("design parameter set", ""),
+             "case": ("case", ""), "seed": ("Monte Carlo seed", "")}
+_INPUT_WORDS = {"w_d": "wind torque w_d", "w_p": "pitch torque w_p", "w_t": "travel torque w_t",
+                "both": "voltage excitation, both motors", "V_f": "voltage excitation, front", "V_b":
+                "voltage excitation, back"}
+_FIELD_WORDS = {"value": "size", "time": "time", "mass": "clay mass", "amplitude": "amplitude",
+                "duration": "duration", "slope": "slope", "start": "start", "stop": "stop", "rate": "rate",
+                "mean": "mean", "f0": "start frequency", "f1": "end frequency", "bit_time": "bit time"}
+_FIELD_UNITS = {"time": "s", "mass": "kg", "duration": "s", "start": "s", "stop": "s", "rate": "1/s",
+                "f0": "Hz", "f1": "Hz", "bit_time": "s"}
+
+
+def metric_label(metric: str) -> str:
+    """`elevation dip [rad]`."""
+    words = METRIC_WORDS.get(metric, metric.replace("_", " "))
+    return f"{words} [{UNITS[metric]}]" if metric in UNITS else words
+
+
+def key_label(study: Study, key: str) -> str:
+    """A summary column in words with its unit: `wind torque w_d step size [N·m]`,
+    `plant K_t [N/V]`, `drawn mass: relative change of plant M_f, M_b (0.1 = +10 %)`."""
+    from .study import get_key
+    from .variables import load_table
+
+    if key in KEY_WORDS:
+        words, unit = KEY_WORDS[key]
+        return f"{words} [{unit}]" if unit else words
+    units = {v.name: v.unit or "" for v in load_table()}
+    for prefix, who in (("plant.overrides.", "plant"), ("design.overrides.", "design")):
+        if key.startswith(prefix):
+            name = key[len(prefix):]
+            return f"{who} {name} [{units[name]}]" if units.get(name) else f"{who} {name}"
+    mc = study.monte_carlo
+    if mc is not None and key.startswith("draw."):
+        draw = next((d for d in mc.draws if d.column == key), None)
+        if draw is not None:
+            targets = ", ".join(t.replace("plant.overrides.", "") for t in draw.targets())
+            if draw.relative:
+                return f"drawn {draw.name}: relative change of {targets} (0.1 = +10 %)"
+            return f"drawn {draw.name}: change of {targets}"
+    for table, unit in (("disturbance", "N·m"), ("excitation", "V")):
+        if key.startswith(table + "["):
+            entry_key, _, field = key.rpartition(".")
+            entry = get_key(study.base, entry_key, {})
+            entry = entry if isinstance(entry, dict) else {}
+            channel = entry.get("input", "w_d" if table == "disturbance" else "both")
+            kind = entry.get("type", "")
+            field_unit = _FIELD_UNITS.get(field, unit)
+            words = f"{_INPUT_WORDS.get(channel, channel)} {kind} {_FIELD_WORDS.get(field, field)}"
+            return f"{' '.join(words.split())} [{field_unit}]"
+    return key
+
+
 def columns(study: Study) -> list[str]:
     """The summary's columns, in order."""
     return [*FIXED, *study.input_columns(), *RESULT, *METRICS]
@@ -175,6 +244,13 @@ def numbers(values: Sequence[str]) -> np.ndarray:
 
 # --- figures ------------------------------------------------------------------------------------
 
+def _suptitle(fig: Any, text: str) -> None:
+    """A figure title wrapped to the figure's width."""
+    import textwrap
+
+    fig.suptitle(textwrap.fill(text, width=max(40, int(fig.get_figwidth() * 8.5))))
+
+
 def write_figures(folder: Path, study: Study) -> list[Path]:
     """Every figure that fits the study (see the module docstring); the paths written."""
     import matplotlib as mpl
@@ -199,7 +275,7 @@ def write_figures(folder: Path, study: Study) -> list[Path]:
             written.append(save(fig, Path(folder) / f"{stem}.{fmt}"))
 
     def label_of(keys: Sequence[str], i: int) -> str:
-        return ", ".join(f"{k} = {data[k][i]}" for k in keys) or "all runs"
+        return ", ".join(f"{key_label(study, k)} = {data[k][i]}" for k in keys) or "all runs"
 
     def groups(keys: Sequence[str]) -> dict[str, np.ndarray]:
         out_: dict[str, list[int]] = {}
@@ -213,8 +289,20 @@ def write_figures(folder: Path, study: Study) -> list[Path]:
             return math.nan, math.nan, math.nan
         return float(np.median(v)), float(np.quantile(v, 0.1)), float(np.quantile(v, 0.9))
 
-    def ylabel(metric: str) -> str:
-        return f"{metric} [{UNITS[metric]}]" if metric in UNITS else metric
+    ylabel = metric_label
+
+    def name_of(key: str) -> str:
+        return key_label(study, key)
+
+    samples = f"the {study.n_samples} Monte Carlo samples" if mc else ""
+
+    def pooled(keys: Sequence[str]) -> str:
+        """What a figure's statistic is taken over: the samples and the swept keys not shown."""
+        what = [x for x in (samples, *(name_of(k) for k in keys)) if x]
+        if not what:
+            return ""
+        stat = "median, 10-90 %" if mc else "median"
+        return f" ({stat} over {' and '.join(what)})"
 
     with mpl.rc_context(STYLE):
         # metric over each numeric swept key
@@ -235,8 +323,9 @@ def write_figures(folder: Path, study: Study) -> list[Path]:
                         ax.fill_between(xs, stats[:, 1], stats[:, 2], color=colour, alpha=0.18, lw=0)
                 ax.set_ylabel(ylabel(metric))
             axes[0].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
-            axes[-1].set_xlabel(key)
-            fig.suptitle(f"{study.name}: metrics over {key}" + (" (median, 10-90 %)" if mc else ""))
+            axes[-1].set_xlabel(name_of(key))
+            fixed = f"; one line per {', '.join(name_of(k) for k in others)}" if others else ""
+            _suptitle(fig, f"{study.name} (simulated): metrics over {name_of(key)}{fixed}" + pooled([]))
             out(f"metrics-vs-{_slug(key)}", fig)
         # metric per value of each non-numeric key
         for key in categorical:
@@ -260,13 +349,14 @@ def write_figures(folder: Path, study: Study) -> list[Path]:
                     pos = np.arange(len(x_labels)) + (h - (len(hues) - 1) / 2) * width
                     err = np.vstack([s[:, 0] - s[:, 1], s[:, 2] - s[:, 0]]) if mc else None
                     ax.bar(pos, s[:, 0], width * 0.92, yerr=err, capsize=3 if mc else 0,
-                           color=COLOURS[h % len(COLOURS)], label=f"{hue} = {hv}" if hue else None)
+                           color=COLOURS[h % len(COLOURS)], label=f"{name_of(hue)} = {hv}" if hue else None)
                 ax.set_ylabel(ylabel(metric))
             if hue:
                 axes[0].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
             axes[-1].set_xticks(np.arange(len(x_labels)), x_labels)
-            axes[-1].set_xlabel(key)
-            fig.suptitle(f"{study.name}: metrics by {key}" + (" (median, 10-90 %)" if mc else ""))
+            axes[-1].set_xlabel(name_of(key))
+            rest = [a.key for a in study.axes if a.key not in (key, hue) and len(a.values) > 1]
+            _suptitle(fig, f"{study.name} (simulated): metrics by {name_of(key)}" + pooled(rest))
             out(f"metrics-by-{_slug(key)}", fig)
         # distributions over the Monte Carlo samples
         if mc:
@@ -286,7 +376,8 @@ def write_figures(folder: Path, study: Study) -> list[Path]:
                 ax.set_xlabel(ylabel(metric))
                 ax.set_ylabel("runs")
                 ax.legend(loc="best")
-            fig.suptitle(f"{study.name}: distributions over {study.n_samples} Monte Carlo samples")
+            _suptitle(fig, f"{study.name} (simulated): distributions over {study.n_samples} Monte Carlo "
+                         "samples")
             out("distributions", fig)
         # robustness map
         pair = study.report.map
@@ -313,12 +404,16 @@ def write_figures(folder: Path, study: Study) -> list[Path]:
                     ax.scatter(x_all[bad], y_all[bad], marker="x", color="#d62728", s=30,
                                label=f"not ok ({int(bad.sum())})")
                     ax.legend(loc="upper right")
-                ax.set_title(f"{by} = {panel}" if panel is not None else metric)
-                ax.set_xlabel(pair[0])
-            axes[0].set_ylabel(pair[1])
+                ax.set_title(f"{name_of(by)} = {panel}" if panel is not None and by else ylabel(metric))
+            fig.supxlabel(name_of(pair[0]), fontsize=10)
+            axes[0].set_ylabel(name_of(pair[1]))
             if mappable is not None:
                 fig.colorbar(mappable, ax=list(axes), label=ylabel(metric))
-            fig.suptitle(f"{study.name}: {metric} over {pair[0]} x {pair[1]}")
+            hidden = [a.key for a in study.axes if a.key not in (*pair, by) and len(a.values) > 1]
+            mixed = " and ".join(name_of(k) for k in hidden)
+            note = f" (each point one run; {mixed} mixed)" if hidden else ""
+            _suptitle(fig, f"{study.name} (simulated): {ylabel(metric)} over {name_of(pair[0])} x "
+                         f"{name_of(pair[1])}{note}")
             out(f"map-{_slug(metric)}", fig)
     return written
 

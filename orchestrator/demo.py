@@ -96,15 +96,15 @@ def run_demo(out: Path, scenarios: Path = SCENARIOS) -> bool:
 
     figures = [
         plot_estimates(series(PAPER), out / "fig3-estimate-wind.png",
-                       "Estimated disturbance, 0.647 N·m wind torque at 5 s (paper Fig. 3)"),
+                       "Simulated: estimated disturbance, 0.647 N·m wind torque step at 5 s (paper Fig. 3)"),
         plot_elevations(series(PAPER), out / "fig4-elevation-wind.png",
-                        "Elevation with and without compensation, wind torque (paper Fig. 4)"),
+                        "Simulated: elevation, 0.647 N·m wind torque step at 5 s (paper Fig. 4)"),
         plot_estimates(series(CLAY), out / "fig5-estimate-clay.png",
-                       "Estimated disturbance, 100 g clay mass at 5 s (paper Fig. 5)"),
+                       "Simulated: estimated disturbance, 100 g clay mass at 5 s (paper Fig. 5: measured)"),
         plot_elevations(series(CLAY), out / "fig6-elevation-clay.png",
-                        "Elevation with and without compensation, clay mass (paper Fig. 6)"),
+                        "Simulated: elevation, 100 g clay mass at 5 s (paper Fig. 6: measured)"),
         plot_front_voltage(series(CLAY), out / "fig7-front-voltage-clay.png",
-                           "Front motor voltage, clay mass (paper Fig. 7)"),
+                           "Simulated: front motor voltage, 100 g clay mass at 5 s (paper Fig. 7: measured)"),
     ]
 
     print()

@@ -78,8 +78,14 @@ def plot_run(result: Result, path: Path, title: str = "") -> Path:
         return save(fig, path)
 
 
+#: Why the estimate and the voltages chatter (printed under those figures).
+QUANTISATION_NOTE = ("The chatter in the estimate and the voltages is the encoders' quantisation "
+                     "(4096 counts per revolution: 1.53 mrad steps on elevation and pitch) amplified by the "
+                     "observer and servo gains; sensor.quantise = false removes it.")
+
+
 def _comparison(runs: Runs, signal: str, path: Path, title: str, ylabel: str,
-                applied: str | None = None, reference: str | None = None) -> Path:
+                applied: str | None = None, reference: str | None = None, note: str = "") -> Path:
     with mpl.rc_context(STYLE):
         fig = Figure(figsize=(8, 4.2), layout="constrained")
         ax = fig.subplots()
@@ -94,13 +100,16 @@ def _comparison(runs: Runs, signal: str, path: Path, title: str, ylabel: str,
         ax.set_xlabel("time [s]")
         ax.set_title(title)
         _finish(ax, ylabel)
+        if note:
+            fig.set_layout_engine("constrained", rect=(0.0, 0.06, 1.0, 0.94))
+            fig.text(0.01, 0.01, note, fontsize=7.5, color="0.35", wrap=True)
         return save(fig, path)
 
 
 def plot_estimates(runs: Runs, path: Path, title: str = "Estimated disturbance") -> Path:
     """Estimated w_d of several runs with the applied torque (paper Fig. 3 and 5)."""
     return _comparison(runs, "w_d_est", path, title, "estimated disturbance $\\hat{w}_d$ [N·m]",
-                       applied="w_d")
+                       applied="w_d", note=QUANTISATION_NOTE)
 
 
 def plot_elevations(runs: Runs, path: Path, title: str = "Elevation angle") -> Path:
@@ -110,4 +119,4 @@ def plot_elevations(runs: Runs, path: Path, title: str = "Elevation angle") -> P
 
 def plot_front_voltage(runs: Runs, path: Path, title: str = "Front motor voltage") -> Path:
     """Front motor voltage V_f (after the amplifier limit) of several runs (paper Fig. 7)."""
-    return _comparison(runs, "V_f", path, title, "front motor voltage $V_f$ [V]")
+    return _comparison(runs, "V_f", path, title, "front motor voltage $V_f$ [V]", note=QUANTISATION_NOTE)

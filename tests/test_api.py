@@ -208,3 +208,53 @@ def test_task_size_spreads_small_studies_over_every_worker() -> None:
     assert task_size(18, 2, 16) == 3         # 6 tasks of 3 (was 16 + 2)
     assert task_size(200, 2, 16) == 16       # large studies keep the lockstep groups
     assert task_size(5, 0, 16) == 2          # inline: as one worker
+
+
+def test_the_chatter_the_figures_explain_is_the_quantisation() -> None:
+    """The note under the estimate and voltage figures: without quantisation the chatter goes."""
+    from orchestrator.plots import QUANTISATION_NOTE
+
+    assert "sensor.quantise = false" in QUANTISATION_NOTE
+    spread = {}
+    for quantise in (True, False):
+        r = heli3dof.run("clay-exact", set={"sensor.quantise": quantise, "stop_time": 15.0})
+        late = r.time > 10.0
+        spread[quantise] = (np.std(r["w_d_est"][late]), np.std(r["V_f"][late]))
+    assert spread[True][0] > 1e-2 and spread[True][1] > 0.1            # N.m, V
+    assert spread[False][0] < 1e-4 and spread[False][1] < 1e-2
+
+
+def test_batch_console_names_each_failure_reason(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Drawn masses below zero fail their runs: the console gives the reason, its count and a run;
+    --set changes the study (monte_carlo.runs) and the base scenario (stop_time)."""
+    study = tmp_path / "neg.toml"
+    study.write_text(f'''name = "neg"
+base = "{PAPER}"
+output = {{ figures = false }}
+[monte_carlo]
+runs = 40
+seed = 1
+draw = [{{ name = "mass", parameters = ["M_f"], distribution = "uniform", low = -2.0, high = -1.5 }}]
+''')
+    code = main(["batch", str(study), "--workers", "0", "--quiet", "--out", str(tmp_path / "out"),
+                 "--set", "monte_carlo.runs=3", "--set", "stop_time=0.05"])
+    out = capsys.readouterr().out
+    assert code == 1
+    assert "neg: 3 runs (3 error)" in out
+    reason = [line for line in out.splitlines() if line.startswith("  3 error like: ")]
+    assert len(reason) == 1
+    assert reason[0].startswith("  3 error like: run c000-s0000: plant.overrides.M_f = -")
+    assert "allowed: a number > 0" in reason[0]
+    record = json.loads((tmp_path / "out" / "neg" / "batch.json").read_text())
+    assert record["failures"][0]["count"] == 3 and record["runs"] == 3
+    written = (tmp_path / "out" / "neg" / "study.toml").read_text()
+    assert "# with --set monte_carlo.runs=3, stop_time=0.05" in written
+
+
+def test_failure_reason_groups_run_specific_numbers() -> None:
+    from orchestrator.batch import failure_reason
+
+    a = failure_reason("plant.overrides.M_f = -0.4313751651666652; allowed: a number > 0")
+    assert a == failure_reason("plant.overrides.M_f = -0.39597; allowed: a number > 0")
+    assert a == "plant.overrides.M_f = #; allowed: a number > 0"
+    assert failure_reason("no result within batch.timeout = 0.02 s") == "no result within batch.timeout = # s"
