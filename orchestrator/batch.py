@@ -411,6 +411,19 @@ class InlineBackend:
             done(task, run_task(self.study, task.items, self.settings))
 
 
+def _quick_exit() -> None:
+    """End a worker told to stop: its exit handlers (the extracted FMU folders are removed), then
+    out at once, without the interpreter's teardown of every module (about a second of the
+    batch's wall time per worker on a loaded machine; the results are already sent)."""
+    import atexit
+
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(0)
+
+
 def _worker_main(conn: Any, study: Study, settings: Settings) -> None:
     """A pool worker: tasks in, results out, until told to stop or the main process goes away.
     It says when it is ready (its imports done: they are most of its start-up). Ctrl-C is the
@@ -429,7 +442,7 @@ def _worker_main(conn: Any, study: Study, settings: Settings) -> None:
         except (EOFError, OSError):
             return
         if task is None:
-            return
+            _quick_exit()
         try:
             result = run_task(study, task.items, settings)
         except Exception as exc:  # a bug: report it for every run of the task
