@@ -338,6 +338,13 @@ def markdown(r: dict[str, Any]) -> str:
                   f"| 2 | {m2['total_s']:.2f} | {m2['compute_s']:.2f} | {m2['utilisation']:.2f} |", "",
                   f"2 workers / 1 worker: {swap['ratio_total']:.2f} of the wall time in all, "
                   f"{swap['ratio_compute']:.2f} of the computing time."]
+        sm = swap.get("machine")
+        if sm:
+            lines += ["", f"Measured {sm['date']}, load average at start "
+                          f"{', '.join(f'{x:.2f}' for x in sm['load_average'])} on {sm['cpus_usable']} "
+                          "CPUs: with the machine shared (a load above the CPU count), two workers get "
+                          "less than a core each and the ratio says more about the load than about the "
+                          "scheduling."]
     lines += ["", "## Targets", "", "| target | value | wanted | verdict |", "| --- | ---: | ---: | --- |"]
     for x in r["targets"]:
         unit = " MB" if "rss" in x["key"] else ""
