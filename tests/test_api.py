@@ -258,3 +258,17 @@ def test_failure_reason_groups_run_specific_numbers() -> None:
     assert a == failure_reason("plant.overrides.M_f = -0.39597; allowed: a number > 0")
     assert a == "plant.overrides.M_f = #; allowed: a number > 0"
     assert failure_reason("no result within batch.timeout = 0.02 s") == "no result within batch.timeout = # s"
+
+
+def test_figure_labels_are_words_with_units() -> None:
+    from orchestrator.batch_report import key_label, metric_label
+    from orchestrator.study import load_study
+
+    sweep = load_study(SCENARIOS / "studies" / "compensation-sweep.toml")
+    assert key_label(sweep, "disturbance[0].value") == "wind torque w_d step size [N·m]"
+    assert key_label(sweep, "compensation.mode") == "compensation mode"
+    assert key_label(sweep, "plant.overrides.K_t") == "plant K_t [N/V]"
+    mc = load_study(SCENARIOS / "studies" / "mismatch-mc.toml")
+    assert key_label(mc, "draw.mass") == "drawn mass: relative change of M_f, M_b, M_w (0.1 = +10 %)"
+    assert metric_label("elevation_dip") == "elevation dip [rad]"
+    assert metric_label("settling_time") == "settling time [s]"
