@@ -122,15 +122,20 @@ def test_named_systems() -> None:
     assert np.ravel(ct.forced_response(loop, t, w).outputs)[-1] == pytest.approx(0.1, rel=1e-4)
 
 
-def test_margins_agree_with_the_closed_loop_eigenvalues() -> None:
+@pytest.mark.parametrize("observer", [True, False], ids=["observer", "derivative-filter"])
+def test_margins_agree_with_the_closed_loop_eigenvalues(observer: bool) -> None:
     """The gain margin is where the loop with that channel's gain scaled loses stability, and at
     the gain crossover |L| = 1 with the phase 180 deg - PM from -180 (independent checks)."""
-    d = heli3dof.design(PAPER)
+    changes = {} if observer else {"observer.enabled": False, "compensation.mode": "off"}
+    d = heli3dof.design(PAPER, set=changes)
     A, B, C = open_loop(d)
-    # the loop cut nowhere has the servo's and the observer's discrete poles (separation)
-    both = np.concatenate([d.poles["servo_d"], d.poles["observer_d"]])
-    np.testing.assert_allclose(np.sort(np.abs(np.linalg.eigvals(A + B @ C))), np.sort(np.abs(both)),
-                               rtol=1e-9)
+    if observer:  # the loop cut nowhere has the servo's and the observer's discrete poles (separation)
+        both = np.concatenate([d.poles["servo_d"], d.poles["observer_d"]])
+        np.testing.assert_allclose(np.sort(np.abs(np.linalg.eigvals(A + B @ C))), np.sort(np.abs(both)),
+                                   rtol=1e-9)
+    else:  # stable, and not the observer loop's margins
+        assert np.max(np.abs(np.linalg.eigvals(A + B @ C))) < 1.0
+        assert d.margins()[0].phase_margin != pytest.approx(heli3dof.design(PAPER).margins()[0].phase_margin)
     ts = d.servo.sample_time
     for i, m in enumerate(d.margins()):
         j = 1 - i
