@@ -16,6 +16,7 @@ Installed and imported as `heli3dof` (the source folder is orchestrator/). The s
 from __future__ import annotations
 
 import sys as _sys
+import types as _types
 
 __version__ = "0.1.0"
 
@@ -33,11 +34,22 @@ __all__ = [
     "batch", "build_fmu", "design", "identify", "load_scenario", "load_study", "run",
 ]
 
-# The functions `design`, `batch` and `identify` have the names of submodules: load those first,
-# so that the functions bound below stay (a submodule's first import would rebind the name).
-from . import batch as _batch_module  # noqa: E402, F401
-from . import design as _design_module  # noqa: E402, F401
-from . import identify as _identify_module  # noqa: E402, F401
+#: API functions with the names of submodules: the first import of such a submodule would rebind
+#: the package's attribute to the module; the package's class keeps the function.
+_FUNCTIONS = ("design", "batch", "identify")
+
+
+class _Package(_types.ModuleType):
+    """The package module, whose API functions keep their names (see _FUNCTIONS)."""
+
+    def __setattr__(self, name: str, value: object) -> None:
+        if name in _FUNCTIONS and isinstance(value, _types.ModuleType) and callable(self.__dict__.get(name)):
+            return
+        super().__setattr__(name, value)
+
+
+_sys.modules[__name__].__class__ = _Package
+
 from .api import Result, batch, build_fmu, design, identify, load_scenario, load_study, run  # noqa: E402
 from .design import Design  # noqa: E402
 from .errors import ConfigError, DesignError, FMUError, Heli3DoFError  # noqa: E402
