@@ -43,6 +43,7 @@ import json
 import logging
 import math
 import os
+import re
 import sys
 import threading
 import time
@@ -413,6 +414,19 @@ class InlineBackend:
             done(task, run_task(self.study, task.items, self.settings))
 
 
+def _quick_exit() -> None:
+    """End a worker told to stop: its exit handlers (the extracted FMU folders are removed), then
+    out at once, without the interpreter's teardown of every module (about a second of the
+    batch's wall time per worker on a loaded machine; the results are already sent)."""
+    import atexit
+
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(0)
+
+
 def _worker_main(conn: Any, study: Study, settings: Settings) -> None:
     """A pool worker: tasks in, results out, until told to stop or the main process goes away.
     It says when it is ready (its imports done: they are most of its start-up). Ctrl-C is the
@@ -431,7 +445,7 @@ def _worker_main(conn: Any, study: Study, settings: Settings) -> None:
         except (EOFError, OSError):
             return
         if task is None:
-            return
+            _quick_exit()
         try:
             result = run_task(study, task.items, settings)
         except Exception as exc:  # a bug: report it for every run of the task
@@ -853,6 +867,13 @@ class BatchOutcome:
     peak_rss_workers_mb: dict[int, float] = field(default_factory=dict)
     files: list[Path] = field(default_factory=list)
     compute_time: float = 0.0        # s: running the tasks, without starting the workers
+    task_size: int = 0               # runs per task, at most (`task_size`)
+    tasks: int = 0                   # tasks computed
+    worker_busy_s: dict[int, float] = field(default_factory=dict)  # pid -> s spent in tasks
+    worker_tasks: dict[int, int] = field(default_factory=dict)     # pid -> tasks done
+    #: distinct failure reasons (`failure_reason`): (status, reason) -> (count, first run id, its
+    #: message), in order of first sight
+    failures: dict[tuple[str, str], tuple[int, str, str]] = field(default_factory=dict)
 
     @property
     def compute_runs_per_second(self) -> float:
@@ -861,6 +882,12 @@ class BatchOutcome:
     @property
     def failed(self) -> int:
         return sum(self.statuses.get(s, 0) for s in FAILED)
+
+    @property
+    def utilisation(self) -> float:
+        """Time the workers spent in tasks over workers x compute time (1: every worker always busy)."""
+        slots = self.workers * self.compute_time
+        return sum(self.worker_busy_s.values()) / slots if slots > 0 else 0.0
 
     @property
     def runs_per_second(self) -> float:
@@ -916,6 +943,53 @@ def run_key(study: Study, index: int, fmu_digests: dict[int, str]) -> str:
     return hashlib.sha256(json.dumps(material, sort_keys=True, default=str).encode()).hexdigest()
 
 
+_NUMBER = re.compile(r"(?<![\w.])[-+]?(?:\d+\.\d*|\.\d+|\d{2,})(?:[eE][-+]?\d+)?(?![\w.])")
+
+
+def failure_reason(message: str) -> str:
+    """A failure message with its run-specific numbers (a drawn value, a time) replaced by '#':
+    the runs that failed for the same reason have the same one."""
+    return _NUMBER.sub("#", message)
+
+
+#: Tasks per worker the runs are cut into, at least (balance, and progress in small steps).
+TASKS_PER_WORKER = 4
+
+
+def task_size(runs: int, workers: int, group_size: int) -> int:
+    """Runs per task: `runs` spread over at least TASKS_PER_WORKER tasks per worker, so that
+    every worker gets work and the progress moves in small steps, but no more than
+    `group_size` (the lockstep group, whose speed-up saturates there): 8 runs on 2 workers are
+    8 tasks of 1; 200 runs, tasks of 16."""
+    per_task = math.ceil(runs / (max(1, workers) * TASKS_PER_WORKER))
+    return max(1, min(group_size, per_task))
+
+
+#: Relative cost per step of a run on a plant FMU that is not ours (e.g. a PythonFMU plant: its
+#: steps run Python code), for the order of the tasks.
+FOREIGN_PLANT_COST = 10.0
+
+
+def run_costs(study: Study) -> list[float]:
+    """An estimate of each run's cost (its steps, more on a plant FMU that is not ours), so that
+    the tasks can be sent longest first: a few slow runs then start at once on different workers
+    instead of queueing behind each other at the end."""
+    from .scenario import BUILTIN_FMUS
+
+    per_cell = []
+    for cell in range(study.n_cells):
+        ts, stop = study.cell_sample_times[cell] if study.cell_sample_times else (1e-3, 1.0)
+        plant = study.cell_data(cell).get("plant", {})
+        fmu = plant.get("fmu", "builtin") if isinstance(plant, dict) else "builtin"
+        per_cell.append(stop / ts * (1.0 if fmu in BUILTIN_FMUS else FOREIGN_PLANT_COST))
+    return [per_cell[i // study.n_samples] for i in range(study.n_runs)]
+
+
+def longest_first(tasks: Iterable[Task], costs: Sequence[float]) -> list[Task]:
+    """The tasks by decreasing estimated cost (ties keep their order)."""
+    return sorted(tasks, key=lambda t: -sum(costs[i] for i, _ in t.items))
+
+
 def _tasks(keys: Sequence[str], todo: Sequence[bool], size: int) -> Iterator[Task]:
     """Consecutive chunks of the run list (deterministic), each reduced to its runs still to do."""
     task_id = 0
@@ -956,8 +1030,7 @@ def run_batch(study: Study, out: Path, workers: int = 1, backend: str = "process
     elif workers <= 0:
         engine = InlineBackend(study, settings)
     else:
-        size = study.batch.group_size
-        n_tasks = sum(any(todo[i:i + size]) for i in range(0, len(todo), size))
+        n_tasks = math.ceil(computed / task_size(computed, workers, study.batch.group_size))
         engine = ProcessBackend(study, settings, min(workers, max(1, n_tasks)))
     statuses: dict[str, int] = {}
     for k, t in zip(keys, todo, strict=True):
@@ -965,14 +1038,32 @@ def run_batch(study: Study, out: Path, workers: int = 1, backend: str = "process
             s = store.status(k) or "?"
             statuses[s] = statuses.get(s, 0) + 1
     worker_rss: dict[int, float] = {}
+    busy: dict[int, float] = {}
+    task_count: dict[int, int] = {}
+    failures: dict[tuple[str, str], tuple[int, str, str]] = {}
+
+    def failure(row: dict[str, Any]) -> None:
+        if row.get("status") in FAILED:
+            message = str(row.get("message", ""))
+            reason = (str(row["status"]), failure_reason(message))
+            count, first, text = failures.get(reason, (0, str(row.get("run_id", "?")), message))
+            failures[reason] = (count + 1, first, text)
+
+    for k, t in zip(keys, todo, strict=True):
+        if not t and store.status(k) in FAILED:
+            failure(store.row(k) or {"status": store.status(k)})
+    size = task_size(computed, workers if backend == "process" else max(1, workers), study.batch.group_size)
     bar = _progress(study, progress, len(keys), len(keys) - computed, statuses)
 
     def done(task: Task, result: TaskResult) -> None:
         store.write(task.items[0][0], result.rows)
         for row in result.rows:
             statuses[row["status"]] = statuses.get(row["status"], 0) + 1
+            failure(row)
         if result.pid:
             worker_rss[result.pid] = max(worker_rss.get(result.pid, 0.0), result.max_rss_kb / 1024.0)
+            busy[result.pid] = busy.get(result.pid, 0.0) + result.wall_time
+            task_count[result.pid] = task_count.get(result.pid, 0) + 1
         if bar is not None:
             bar.set_postfix_str(_postfix(statuses), refresh=False)
             bar.update(len(result.rows))
@@ -982,7 +1073,7 @@ def run_batch(study: Study, out: Path, workers: int = 1, backend: str = "process
         if computed:
             with engine:
                 started = time.perf_counter()
-                engine.run(_tasks(keys, todo, study.batch.group_size), done)
+                engine.run(longest_first(_tasks(keys, todo, size), run_costs(study)), done)
                 compute_time = time.perf_counter() - started
     finally:
         if bar is not None:
@@ -996,7 +1087,8 @@ def run_batch(study: Study, out: Path, workers: int = 1, backend: str = "process
         files += write_figures(folder, study)
     outcome = BatchOutcome(folder, len(keys), computed, len(keys) - computed, statuses, elapsed,
                            engine.name, getattr(engine, "workers", workers), _max_rss_kb() / 1024.0,
-                           worker_rss, files, compute_time)
+                           worker_rss, files, compute_time, size, sum(task_count.values()), busy, task_count,
+                           failures)
     _write_info(folder, study, outcome)
     return outcome
 
@@ -1018,8 +1110,16 @@ def _progress(study: Study, enabled: bool, total: int, initial: int, statuses: d
 def _copy_study(study: Study, folder: Path) -> None:
     from .results_io import atomic_file
 
+    text = study.file.read_bytes()
+    if study.changes:  # the effective study: the file with the --set changes
+        import tomli_w
+
+        from .overrides import describe
+
+        text = (f"# the effective study: {study.file}\n# with --set {describe(study.changes)}\n\n"
+                + tomli_w.dumps(dict(study.data))).encode()
     with atomic_file(folder / "study.toml", "wb") as f:
-        f.write(study.file.read_bytes())
+        f.write(text)
 
 
 def _write_info(folder: Path, study: Study, o: BatchOutcome) -> None:
@@ -1033,6 +1133,12 @@ def _write_info(folder: Path, study: Study, o: BatchOutcome) -> None:
         "backend": o.backend, "workers": o.workers, "peak_rss_main_mb": o.peak_rss_main_mb,
         "peak_rss_workers_mb": {str(k): v for k, v in o.peak_rss_workers_mb.items()},
         "files": [str(p.relative_to(folder)) for p in o.files if p.is_relative_to(folder)],
+        "task_size": o.task_size, "tasks": o.tasks,
+        "worker_busy_s": {str(k): v for k, v in o.worker_busy_s.items()},
+        "worker_tasks": {str(k): v for k, v in o.worker_tasks.items()},
+        "worker_utilisation": o.utilisation,
+        "failures": [{"status": st, "reason": reason, "count": n, "first_run": first, "first_message": text}
+                     for (st, reason), (n, first, text) in o.failures.items()],
     })
 
 
@@ -1055,6 +1161,10 @@ def add_batch_arguments(parser: argparse.ArgumentParser) -> None:
                         help="recompute runs recorded as error, exception, timeout or crashed")
     parser.add_argument("--no-figures", action="store_true", help="write the summary only")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    from .cli import add_set_argument
+
+    add_set_argument(parser, "study (a study key such as monte_carlo.runs, or a key of the base scenario "
+                             "such as stop_time, applied before [set] and the sweeps)")
 
 
 def batch_main(args: argparse.Namespace) -> int:
@@ -1065,7 +1175,9 @@ def batch_main(args: argparse.Namespace) -> int:
 
     if args.scheduler and args.backend != "dask":
         raise ConfigError(None, "--scheduler", args.scheduler, "only with --backend dask")
-    study = load_study(args.study)
+    from .overrides import parse_assignments
+
+    study = load_study(args.study, parse_assignments(getattr(args, "set", None) or []))
     try:
         o = run_batch(study, Path(args.out), workers=args.workers, backend=args.backend,
                       scheduler=args.scheduler, progress=not args.quiet, retry_failed=args.retry_failed,
@@ -1077,6 +1189,8 @@ def batch_main(args: argparse.Namespace) -> int:
     counts = ", ".join(f"{n} {s}" for s, n in sorted(o.statuses.items()))
     print(f"{study.name}: {o.runs} runs ({counts}); {o.computed} computed now with {o.backend} x "
           f"{o.workers}, {o.reused} from disk, {o.elapsed:.1f} s ({o.runs_per_second:.1f} runs/s)")
+    for (status, _), (n, first, text) in o.failures.items():
+        print(f"  {n} {status}{' like' if n > 1 else ''}: run {first}: {text}")
     print(f"  summary: {o.folder / SUMMARY}")
     for path in o.files:
         if path.suffix in (".png", ".svg"):

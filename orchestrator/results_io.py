@@ -174,6 +174,7 @@ def write_scenario_run(out: Path, scenario: Scenario, result: Result, metrics: M
     recorded = result if every == 1 else Result(result.data[::every], result.status, result.message)
     summary = {"scenario": scenario.name, "description": scenario.description,
                "file": str(scenario.file) if scenario.file else None,
+               "set": {k: v for k, v in scenario.changes.items()},
                "compensation": scenario.compensation, **metrics.to_dict(), "wall_time": wall_time}
     formats = scenario.output.formats
     if streamed:
@@ -181,6 +182,10 @@ def write_scenario_run(out: Path, scenario: Scenario, result: Result, metrics: M
     elif "parquet" in formats:
         raise ValueError("write_scenario_run: parquet signal files are written while the run goes "
                          "(run_scenario with a folder)")
-    write_run(folder, recorded, formats, scenario.output.signals, summary, title=scenario_title(scenario),
-              scenario_file=scenario.file)
+    write_run(folder, recorded, formats, scenario.output.signals, summary, title=scenario_title(scenario))
+    from .overrides import effective_toml
+
+    text = effective_toml(scenario)  # the scenario that ran: the file, or the file with --set changes
+    with atomic_file(folder / "scenario.toml", "wb") as f:
+        f.write(text)
     return folder
