@@ -30,7 +30,7 @@ ONSET = 5.0  # s: the wind step of paper-exact.toml (checked in scenario_file)
 PEAK_PROBE = """
 import json, sys, time
 t0 = time.perf_counter()
-from orchestrator.cli import main
+from heli3dof.cli import main
 code = main(["run", sys.argv[1], "--out", sys.argv[2]])
 hwm = next(int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM:"))
 print(json.dumps({"exit": code, "peak_rss_kb": hwm, "wall_s": time.perf_counter() - t0}))

@@ -1,6 +1,6 @@
 """Running a study: many runs on a local process pool or on Dask, streamed to disk, resumable.
 
-`run_batch(study, out, workers, backend)` runs every run of a `Study` (orchestrator.study) that
+`run_batch(study, out, workers, backend)` runs every run of a `Study` (heli3dof.study) that
 has no result on disk yet and writes, into `out/<study name>/`:
 
 - `parts/*.jsonl`: the results, one file per finished task (up to `batch.group_size` runs),
@@ -10,7 +10,7 @@ has no result on disk yet and writes, into `out/<study name>/`:
   recording interval and the package version, so a changed study or a rebuilt FMU is
   recomputed and nothing stale is reused.
 - `summary.csv` (and `summary.parquet` with pyarrow): one row per run, in run order
-  (orchestrator.batch_report); figures; `batch.json` (counts, timing, peak memory);
+  (heli3dof.batch_report); figures; `batch.json` (counts, timing, peak memory);
   `traces/<run id>.csv|.mat` when `[output].traces` asks.
 
 Execution: the runs are cut into tasks of up to `group_size` consecutive runs (from the run
@@ -18,7 +18,7 @@ list, deterministically); a worker builds each run's scenario, designs its contr
 runs that share a design share it), takes a plant FMU instance from its pool (reused across
 runs by `FMUPlant.configure`: new start values and reset, bitwise as a fresh instance) and
 advances the runs that share sample time, stop time and controller structure together with
-`orchestrator.master.run_loops`. A run's numbers do not depend on its group (the master's
+`heli3dof.master.run_loops`. A run's numbers do not depend on its group (the master's
 guarantee), so results depend only on the study, never on worker count, backend or order.
 
 Failures are results: a run whose scenario is invalid (a drawn mass <= 0), whose FMU is
@@ -635,8 +635,8 @@ class ProcessBackend:
 
 def _warm_up() -> int:
     """Import what a task needs (most of a worker's start-up)."""
-    import orchestrator.master  # noqa: F401
-    import orchestrator.scenario  # noqa: F401
+    import heli3dof.master  # noqa: F401
+    import heli3dof.scenario  # noqa: F401
 
     return os.getpid()
 
@@ -1199,8 +1199,8 @@ def batch_main(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """`python -m orchestrator.batch STUDY ...` (the same as `heli3dof batch`)."""
-    parser = argparse.ArgumentParser(prog="python -m orchestrator.batch", description=__doc__,
+    """`python -m heli3dof.batch STUDY ...` (the same as `heli3dof batch`)."""
+    parser = argparse.ArgumentParser(prog="python -m heli3dof.batch", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     add_batch_arguments(parser)
     args = parser.parse_args(argv)
@@ -1213,6 +1213,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == "__main__":
     # run the module's own copy (not __main__'s) so that workers and dask unpickle its functions
-    from orchestrator.batch import main as _main
+    from heli3dof.batch import main as _main
 
     sys.exit(_main())

@@ -3,12 +3,12 @@
 `summary.csv` (and `summary.parquet` when pyarrow is installed): one row per run, in run order,
 with the columns `run`, `run_id`, `cell`, `sample`, the run's inputs (one column per swept key,
 `case`, and with Monte Carlo `seed`, `draw.<name>` and each drawn value under its scenario key),
-`status`, `message` and the metrics of `orchestrator.metrics` (empty for a run that never ran).
+`status`, `message` and the metrics of `heli3dof.metrics` (empty for a run that never ran).
 Numbers are written as Python's shortest round-trip repr, so the file is read back bit for bit
 and two batches that computed the same numbers write the same bytes. Nothing that depends on
 the machine (wall time, worker) is in it; that is in `batch.json` and the `parts/`.
 
-Figures (PNG/SVG, matplotlib's object API as `orchestrator.plots`), for the common questions:
+Figures (PNG/SVG, matplotlib's object API as `heli3dof.plots`), for the common questions:
 
 - `<metric>-vs-<key>`: a metric over a numeric swept key, one line per combination of the other
   keys (with Monte Carlo: the median and a 10-90 % band over the samples);

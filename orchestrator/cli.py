@@ -134,7 +134,7 @@ def _exits(*codes: str) -> str:
 
 
 def add_set_argument(parser: argparse.ArgumentParser, schema: str) -> None:
-    """`--set KEY=VALUE`, repeatable (orchestrator.overrides)."""
+    """`--set KEY=VALUE`, repeatable (heli3dof.overrides)."""
     parser.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
                         help=f"change one key of the {schema} before it is validated, as if the file said "
                              "it: a dotted key (stop_time, observer.poles, disturbance.0.value, "
@@ -149,7 +149,8 @@ LAZY_COMMANDS = (
     ("identify", "estimate plant parameters from logged runs (docs/identification.md)",
      "Fit the identifiable parameter groups to logged runs (CSV), with confidence intervals, "
      "and write a parameter set (docs/identification.md).",
-     ("1: the fit failed or its check did not hold",), ".identify", "add_identify_arguments", "identify_main"),
+     ("1: the fit failed or its check did not hold",), ".identify", "add_identify_arguments",
+     "identify_main"),
     ("export-ssp", "the plant FMU and its parameter sets as an SSP package",
      "Write an SSP package (.ssp) holding the plant FMU and parameter sets as .ssv files, "
      "for other FMI tools.", (), ".ssp", "add_export_ssp_arguments", "export_ssp_main"),

@@ -23,7 +23,7 @@ Per run the master keeps a working row `w` with these columns (see `Layout`)::
 - `xc'`, `g'`: the next state; `cmd`: motor voltages before the limit.
 
 A sample: counts, then `[xc', g', cmd] = F s`, then `V = clip(cmd)`, then `xc, g <- xc', g'`.
-The same equations as the blocks' `step` methods (`orchestrator.blocks`), composed.
+The same equations as the blocks' `step` methods (`heli3dof.blocks`), composed.
 """
 
 from __future__ import annotations

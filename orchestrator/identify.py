@@ -1,7 +1,7 @@
 """`heli3dof identify`: from logged runs to an identified parameter set (see docs/identification.md).
 
 - `read_log(path, columns)`: a CSV log (time, V_f, V_b and the three angles) checked and read;
-- `identify(logs, prior, ...)`: the fit of `orchestrator.identify_fit` and the identified set;
+- `identify(logs, prior, ...)`: the fit of `heli3dof.identify_fit` and the identified set;
 - `parameters_from_groups(groups, prior)`: the groups mapped back to plant parameters;
 - `write_parameter_set(path, ident)`: `models/<name>.toml`, a normal parameter set with a comment
   block and an `[identification]` table saying where the values came from;

@@ -15,7 +15,7 @@ At each controller sample `t_k = k Ts` (Gauss-Seidel, zero-order hold, no extrap
 
 A voltage computed at `t_k` acts over `[t_k, t_k+1)`, so it shows in a measured angle one sample
 later: the one-sample delay inherent to co-simulation, which a monolithic reference of the same
-loop (`orchestrator.monolithic`) shares, so the two differ only by the plant's integration.
+loop (`heli3dof.monolithic`) shares, so the two differ only by the plant's integration.
 """
 
 from __future__ import annotations
@@ -57,8 +57,8 @@ COLUMN = {name: i for i, name in enumerate(SIGNALS)}
 
 
 class Plant(Protocol):
-    """What the master needs of a plant: an FMU (`orchestrator.plant.FMUPlant`) or the
-    monolithic reference (`orchestrator.monolithic.ScipyPlant`)."""
+    """What the master needs of a plant: an FMU (`heli3dof.plant.FMUPlant`) or the
+    monolithic reference (`heli3dof.monolithic.ScipyPlant`)."""
 
     def outputs(self) -> np.ndarray:
         """The six outputs at the current time (rad, rad/s); may be a reused buffer."""
@@ -121,7 +121,7 @@ class Result:
     message: str = ""
     units: dict[str, str] = field(default_factory=lambda: dict(SIGNALS))
     notes: list[str] = field(default_factory=list)  # things the user should know (e.g. skipped parameters)
-    metrics: Any = None  # orchestrator.metrics.Metrics of every sample, computed by the master on the fly
+    metrics: Any = None  # heli3dof.metrics.Metrics of every sample, computed by the master on the fly
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.data[:, COLUMN[name]]
@@ -167,7 +167,7 @@ def _stepper(plants: Sequence[Plant], inputs: np.ndarray, outputs: np.ndarray, h
 
 
 class Recorder(Protocol):
-    """Where a run's samples go (`orchestrator.recording`): the master hands over every sample
+    """Where a run's samples go (`heli3dof.recording`): the master hands over every sample
     of a run, in order, in chunks; the recorder keeps what it wants (in memory, on disk)."""
 
     def add(self, start: int, rows: np.ndarray) -> None:

@@ -68,7 +68,7 @@ def integrate(p: Mapping[str, float], x: np.ndarray, contact: Contact, u: np.nda
 
 
 class ScipyPlant:
-    """The plant equations of `orchestrator.plant_equations`, DOP853 from sample to sample, with
+    """The plant equations of `heli3dof.plant_equations`, DOP853 from sample to sample, with
     the stops located by event detection."""
 
     def __init__(self, parameters: Mapping[str, float], initial_inputs: np.ndarray | None = None,

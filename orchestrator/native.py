@@ -135,9 +135,9 @@ MAX_COLUMNS = 128  # kernel.c: the widest input of the affine map
 class Kernel:
     """The closed-loop kernel over prepared numpy arrays (all kept alive here).
 
-    `W` (runs x width): the working rows, laid out as `orchestrator.compiled.Layout`; `F` (runs x
+    `W` (runs x width): the working rows, laid out as `heli3dof.compiled.Layout`; `F` (runs x
     nout x ns, C order); `q` (runs x 3), `v_max` (runs), `limits` (runs x 6), `hold_below` (runs,
-    rad) and `off_sample` (runs, int64: the gates of `orchestrator.master.Loop`); `ended` (int64),
+    rad) and `off_sample` (runs, int64: the gates of `heli3dof.master.Loop`); `ended` (int64),
     `status` (int32), `fmi_status` (int32), `y_end` (runs x 6) are written by the kernel.
     """
 

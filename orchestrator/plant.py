@@ -85,7 +85,7 @@ def check_interface(md: ModelDescription, variable_map: Mapping[str, str],
 
 
 class FMUPlant:
-    """One FMU instance stepped by the master (see `orchestrator.master.Plant`)."""
+    """One FMU instance stepped by the master (see `heli3dof.master.Plant`)."""
 
     def __init__(self, path: str | Path, parameters: Mapping[str, float] | None = None,
                  variable_map: Mapping[str, str] | None = None,
@@ -260,7 +260,7 @@ class FMUPlant:
             self._fail("getting outputs", t)
 
     def native_spec(self) -> dict[str, Any]:
-        """What the lockstep helper needs to step this instance (orchestrator.native)."""
+        """What the lockstep helper needs to step this instance (heli3dof.native)."""
         c = ctypes
         return {
             "component": self._component.value, "version": self.version,

@@ -1,9 +1,9 @@
-"""Recorders of the master (`orchestrator.master.Recorder`): where a run's samples go while it runs.
+"""Recorders of the master (`heli3dof.master.Recorder`): where a run's samples go while it runs.
 
 The master hands every sample over in chunks (rows of the columns of SIGNALS); a recorder keeps
 what it wants, so that a run's memory does not grow with its length:
 
-- `orchestrator.master.MemoryRecorder`: every n-th sample in memory (the Result's `data`);
+- `heli3dof.master.MemoryRecorder`: every n-th sample in memory (the Result's `data`);
 - `SummaryRecorder`: nothing (batch runs that keep only their metrics);
 - `FileRecorder`: every n-th sample and the last, the selected signals, streamed into the files
   of a folder it is given: `signals.csv` (as `results_io.write_csv` writes it), `signals.mat`
@@ -208,7 +208,7 @@ def _compressed_column(f: IO[bytes], name: str, n: int, raw: IO[bytes]) -> None:
 
 
 def scenario_recorder(folder: Path, scenario: Any, n: int) -> FileRecorder:
-    """The recorder of a scenario's run (`orchestrator.scenario.run_scenario`): its signal files
+    """The recorder of a scenario's run (`heli3dof.scenario.run_scenario`): its signal files
     into `folder`, and in memory what its figures show (every `output.interval`)."""
     from .results_io import scenario_title
 

@@ -134,7 +134,7 @@ def write_run(folder: Path, result: Result, formats: Sequence[str], signals: Seq
               summary: Mapping[str, Any] | None = None, title: str = "",
               scenario_file: Path | None = None) -> list[Path]:
     """All files of one run into `folder`: `signals.csv`, `signals.mat`, `metrics.json` (`summary`),
-    `run.png` / `run.svg` (see `orchestrator.plots.plot_run`) for the `formats` asked, plus a copy
+    `run.png` / `run.svg` (see `heli3dof.plots.plot_run`) for the `formats` asked, plus a copy
     of the scenario file as `scenario.toml`. Returns the paths written."""
     folder = Path(folder)
     written: list[Path] = []

@@ -323,7 +323,7 @@ def find_scenario(spec: str | Path) -> Path:
 
 def load_scenario(path: str | Path, changes: Mapping[str, Any] | None = None) -> Scenario:
     """Read and validate a scenario file (see docs/scenarios.md), with `changes` (dotted key ->
-    value, `orchestrator.overrides`) applied first and validated as part of the file."""
+    value, `heli3dof.overrides`) applied first and validated as part of the file."""
     file = find_scenario(path)
     data = read_toml(file, "scenario file (.toml)")
     return scenario_from_dict(data, file, changes)
@@ -816,7 +816,7 @@ def run_scenario(scenario: Scenario, folder: Path | None = None) -> Result:
     """Run the scenario against its plant FMU (started at rest, motors at the plant's hover voltage).
 
     With `folder`, the scenario's signal files (CSV, MAT, Parquet: `output.formats`, `.signals`,
-    `.interval`) are streamed into it while the run goes (`orchestrator.recording`), and the
+    `.interval`) are streamed into it while the run goes (`heli3dof.recording`), and the
     Result keeps only what its figures need (every `output.interval`, none without figures);
     without, the Result holds every sample. `Result.metrics` are those of every sample."""
     from .plant import FMUPlant, resolve_fmu

@@ -8,7 +8,7 @@ root seed; by default the controller stays designed on the cell's parameters whi
 is drawn around them: a model-mismatch study).
 
 `load_study(path)` reads and validates a file into a `Study`; every cell of the matrix is
-validated as a scenario (`orchestrator.scenario.scenario_from_dict`), and a bad value is
+validated as a scenario (`heli3dof.scenario.scenario_from_dict`), and a bad value is
 reported against the study key that set it: `ConfigError` naming the file, the dotted key, the
 value and what is allowed. `Study.run(i)` builds run i (cell-major: every sample of cell 0,
 then cell 1, ...) as a scenario dict with its summary inputs and seed.
@@ -46,7 +46,7 @@ DISTRIBUTIONS = ("normal", "uniform")
 DESIGN_MODES = ("nominal", "matched")
 TRACE_FORMATS = ("csv", "mat")
 FIGURE_FORMATS = ("png", "svg")
-#: Metrics that figures and `[report].metrics` may name (numbers of `orchestrator.metrics.Metrics`).
+#: Metrics that figures and `[report].metrics` may name (numbers of `heli3dof.metrics.Metrics`).
 METRICS = tuple(name for name in Metrics.__dataclass_fields__ if name not in ("status", "message"))
 DEFAULT_METRICS = ("elevation_dip", "settling_time")
 PATH_KEYS = ("plant.fmu", "plant.parameters", "design.parameters")

@@ -8,7 +8,7 @@ orchestrator runs. `ensure_python_plant` builds it into `build/third_party/` whe
 or older than its script. `PYTHON_PLANT_VARIABLES` is the `[plant.variables]` map that fits it
 to the plant interface.
 
-Built at test or demo time, never committed: `python -m orchestrator.third_party [--out DIR]`.
+Built at test or demo time, never committed: `python -m heli3dof.third_party [--out DIR]`.
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ def ensure_python_plant(out: Path = OUT) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m orchestrator.third_party", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m heli3dof.third_party", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default=str(OUT), help=f"output folder (default: {OUT})")
     parser.add_argument("--drag-travel", type=float, default=0.0,

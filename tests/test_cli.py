@@ -14,9 +14,9 @@ import pytest
 import scipy.io
 from fmpy.util import read_csv
 
-from orchestrator.cli import main
-from orchestrator.master import SIGNALS
-from orchestrator.paths import SCENARIOS
+from heli3dof.cli import main
+from heli3dof.master import SIGNALS
+from heli3dof.paths import SCENARIOS
 
 SHORT = """
 name = "short"
@@ -161,7 +161,7 @@ def test_design_command(capsys: pytest.CaptureFixture[str]):
 
 def test_demo_on_short_scenarios(tmp_path: Path, fmus: dict[int, str], capsys: pytest.CaptureFixture[str]):
     """The demo's whole path (8 scenarios, figures, summary, checks) on 8 s versions of them."""
-    from orchestrator.demo import run_demo
+    from heli3dof.demo import run_demo
 
     folder = tmp_path / "scenarios"
     folder.mkdir()
@@ -176,6 +176,6 @@ def test_demo_on_short_scenarios(tmp_path: Path, fmus: dict[int, str], capsys: p
         assert (tmp_path / "out" / f"{fig}.png").stat().st_size > 10_000
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["checks"]["wind"]["passed"] and summary["checks"]["clay"]["ratio_exact_off"] <= 0.5
-    from orchestrator.demo import CLAY, PAPER, TRACKING
+    from heli3dof.demo import CLAY, PAPER, TRACKING
 
     assert set(summary["runs"]) == {*PAPER, *CLAY, *TRACKING}

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from orchestrator.blocks import (
+from heli3dof.blocks import (
     Chirp,
     Compensator,
     Constant,
@@ -22,11 +22,11 @@ from orchestrator.blocks import (
     Sensor,
     step_signal,
 )
-from orchestrator.design import design
-from orchestrator.master import COLUMN, SIGNALS, Loop, run_loop, run_loops
-from orchestrator.params import load_parameter_set
-from orchestrator.plant import FMUPlant, resolve_fmu
-from orchestrator.scenario import Sum, build_loop, scenario_from_dict
+from heli3dof.design import design
+from heli3dof.master import COLUMN, SIGNALS, Loop, run_loop, run_loops
+from heli3dof.params import load_parameter_set
+from heli3dof.plant import FMUPlant, resolve_fmu
+from heli3dof.scenario import Sum, build_loop, scenario_from_dict
 
 P = load_parameter_set("nominal")
 HOVER = [P.u0, P.u0, 0.0, 0.0, 0.0]
@@ -49,7 +49,7 @@ def make_loop(observer: bool = True, noise: bool = False, mode: str = "exact", s
 
 
 def block_loop(plant: FMUPlant, loop: Loop) -> np.ndarray:
-    """The loop of orchestrator.master written out with the blocks' own step methods."""
+    """The loop of heli3dof.master written out with the blocks' own step methods."""
     n, Ts = loop.n_samples, loop.sample_time
     out = np.zeros((n, len(SIGNALS)))
     u_applied = np.zeros(2)

@@ -9,7 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from orchestrator.paths import ROOT
+from heli3dof.paths import ROOT
 
 DOC = ROOT / "docs" / "api.md"
 

@@ -22,7 +22,7 @@ import fmpy
 import pytest
 from fmpy import read_model_description
 
-from orchestrator.fmu_build import build_fmus, fmi_headers
+from heli3dof.fmu_build import build_fmus, fmi_headers
 
 from .fmu_harness import unzipped
 

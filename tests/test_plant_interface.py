@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.errors import FMUError
-from orchestrator.plant import FMUPlant
+from heli3dof.errors import FMUError
+from heli3dof.plant import FMUPlant
 
 
 def variant(src: str, out: Path, edits: dict[str, str]) -> Path:
@@ -66,7 +66,7 @@ def test_run_command_refuses_an_unfit_fmu(fmus: dict[int, str], tmp_path: Path) 
     variant(fmus[2], tmp_path / "odd.fmu", {**RENAMED, **WRONG_UNIT})
     scenario = tmp_path / "s.toml"
     scenario.write_text('stop_time = 0.1\n[plant]\nfmu = "odd.fmu"\n')
-    done = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", str(scenario), "--out",
+    done = subprocess.run([sys.executable, "-m", "heli3dof.cli", "run", str(scenario), "--out",
                            str(tmp_path / "out")], capture_output=True, text=True)
     assert done.returncode != 0
     assert "Traceback" not in done.stderr

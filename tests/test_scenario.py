@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.blocks import PRBS, Chirp, Gusts, RateLimited, Steps
-from orchestrator.errors import ConfigError
-from orchestrator.paths import ROOT, SCENARIOS
-from orchestrator.scenario import Sum, build_loop, load_scenario
+from heli3dof.blocks import PRBS, Chirp, Gusts, RateLimited, Steps
+from heli3dof.errors import ConfigError
+from heli3dof.paths import ROOT, SCENARIOS
+from heli3dof.scenario import Sum, build_loop, load_scenario
 
 SHIPPED = sorted(SCENARIOS.glob("*.toml"))
 

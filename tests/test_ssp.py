@@ -12,10 +12,10 @@ import pytest
 from fmpy.ssp.ssd import read_ssd
 from fmpy.ssp.ssd import read_ssv as fmpy_read_ssv
 
-from orchestrator.errors import ConfigError, FMUError
-from orchestrator.params import available_sets, load_parameter_set
-from orchestrator.plant import FMUPlant, resolve_fmu
-from orchestrator.ssp import (
+from heli3dof.errors import ConfigError, FMUError
+from heli3dof.params import available_sets, load_parameter_set
+from heli3dof.plant import FMUPlant, resolve_fmu
+from heli3dof.ssp import (
     add_export_ssp_arguments,
     bindings,
     export_ssp,
@@ -24,7 +24,7 @@ from orchestrator.ssp import (
     ssv_text,
     write_ssv,
 )
-from orchestrator.variables import parameter_names
+from heli3dof.variables import parameter_names
 
 NOMINAL = load_parameter_set("nominal")
 #: A set with every kind of value: awkward floats, friction, lag, the linear model, an initial state.

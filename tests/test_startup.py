@@ -11,16 +11,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator import design_cache
-from orchestrator.design import disturbance_observer, lq_servo
-from orchestrator.linear_model import linear_model
-from orchestrator.params import load_parameter_set
+from heli3dof import design_cache
+from heli3dof.design import disturbance_observer, lq_servo
+from heli3dof.linear_model import linear_model
+from heli3dof.params import load_parameter_set
 
 ROOT = Path(__file__).resolve().parents[1]
 HEAVY = ("matplotlib", "control", "scipy.signal", "scipy.optimize", "pandas", "pyarrow")
 PROBE = """
 import sys
-from orchestrator.cli import main
+from heli3dof.cli import main
 code = main(["run", sys.argv[1], "--out", sys.argv[2]])
 heavy = sorted(m for m in sys.modules if m in {heavy!r})
 print("HEAVY", heavy, code)

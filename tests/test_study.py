@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.errors import ConfigError
-from orchestrator.paths import ROOT, SCENARIOS
-from orchestrator.scenario import load_scenario, scenario_from_dict
-from orchestrator.study import get_key, load_study, merge, parse_key, set_key
+from heli3dof.errors import ConfigError
+from heli3dof.paths import ROOT, SCENARIOS
+from heli3dof.scenario import load_scenario, scenario_from_dict
+from heli3dof.study import get_key, load_study, merge, parse_key, set_key
 
 STUDIES = sorted((SCENARIOS / "studies").glob("*.toml"))
 BASE = SCENARIOS / "paper-exact.toml"
@@ -50,7 +50,7 @@ def test_dotted_keys_set_and_get() -> None:
 
 
 def test_scenario_from_dict_equals_load_scenario() -> None:
-    from orchestrator._toml import tomllib
+    from heli3dof._toml import tomllib
 
     data = tomllib.loads(BASE.read_text())
     assert scenario_from_dict(data, BASE) == load_scenario(BASE)
