@@ -931,6 +931,10 @@ def run_batch(study: Study, out: Path, workers: int = 1, backend: str = "process
 
     if backend not in BACKENDS:
         raise ConfigError(None, "backend", backend, "one of " + ", ".join(BACKENDS))
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < (1 if backend == "dask" else 0):
+        allowed = ("a number of Dask workers >= 1" if backend == "dask"
+                   else "a number of worker processes >= 1, or 0 to run every run in this process")
+        raise ConfigError(None, "--workers", workers, allowed)
     start = time.perf_counter()
     folder = Path(out) / study.name
     try:
@@ -1020,17 +1024,44 @@ def _copy_study(study: Study, folder: Path) -> None:
 
 
 def _write_info(folder: Path, study: Study, o: BatchOutcome) -> None:
+    """batch.json (with the study file's SHA-256 and the heli3dof version that made the folder),
+    then the removal of what an earlier batch into this folder wrote and this one did not."""
     from .results_io import write_json
 
-    write_json(folder / "batch.json", {
+    info = folder / "batch.json"
+    try:
+        previous = set(json.loads(info.read_text()).get("files", [])) if info.is_file() else set()
+    except (OSError, ValueError, AttributeError):
+        previous = set()
+    files = [str(p.relative_to(folder)) for p in o.files if p.is_relative_to(folder)]
+    write_json(info, {
         "study": study.name, "file": str(study.file), "description": study.description,
+        "study_sha256": _sha256(study.file), "heli3dof_version": __version__,
         "runs": o.runs, "computed": o.computed, "reused": o.reused, "statuses": o.statuses,
         "failed": o.failed, "elapsed_s": o.elapsed, "runs_per_s": o.runs_per_second,
         "compute_s": o.compute_time, "compute_runs_per_s": o.compute_runs_per_second,
         "backend": o.backend, "workers": o.workers, "peak_rss_main_mb": o.peak_rss_main_mb,
         "peak_rss_workers_mb": {str(k): v for k, v in o.peak_rss_workers_mb.items()},
-        "files": [str(p.relative_to(folder)) for p in o.files if p.is_relative_to(folder)],
+        "files": files,
     })
+    _remove_stale(folder, study, previous - set(files))
+
+
+def _remove_stale(folder: Path, study: Study, stale: set[str]) -> None:
+    """Remove the summary files and figures of an earlier batch that this one did not write
+    (names from its batch.json, top level only) and the traces of runs this study does not have
+    or in formats it does not ask for: the folder then holds one batch's outputs."""
+    for name in stale:
+        path = folder / name
+        if Path(name).name == name and path.is_file():
+            path.unlink()
+    traces = folder / "traces"
+    if traces.is_dir():
+        ids = {study.run_id(c, s) for c in range(study.n_cells) for s in range(study.n_samples)}
+        for path in traces.iterdir():
+            stale_trace = path.suffix.lstrip(".") not in study.output.traces or path.stem not in ids
+            if path.is_file() and stale_trace:
+                path.unlink()
 
 
 # --- command line -------------------------------------------------------------------------------

@@ -8,7 +8,7 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NoReturn
 
 from .errors import Heli3DoFError
 
@@ -26,6 +26,9 @@ def _build_fmu(args: argparse.Namespace) -> None:
 def _info(args: argparse.Namespace) -> None:
     from fmpy import dump
 
+    from .plant import model_description
+
+    model_description(args.fmu)  # a clear message for a missing or broken file
     dump(args.fmu)
 
 
@@ -86,9 +89,16 @@ def _design(args: argparse.Namespace) -> None:
           end="" if not args.json else "\n")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (its subcommand parsers are of this class too)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def parser() -> argparse.ArgumentParser:
     """The command-line interface."""
-    p = argparse.ArgumentParser(prog="heli3dof", description=__doc__)
+    p = _Parser(prog="heli3dof", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
 
     b = sub.add_parser("build-fmu", help="build Heli3DoF.fmu (FMI 2.0) and Heli3DoF-fmi3.fmu (FMI 3.0)")
@@ -140,16 +150,44 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point: user errors print one clear message and exit 2, without a traceback.
+    """Entry point: a user error prints one line and exits 2, an interrupt (Ctrl-C) one line and
+    130, a closed output pipe (`heli3dof ... | head -1`) nothing and 141 (as a program that
+    SIGPIPE ended); never a traceback for any of them.
 
     A subcommand may return an exit status (e.g. `run`: 1 when the run diverged)."""
-    args = parser().parse_args(argv)
     try:
-        code = args.run(args)
+        args = parser().parse_args(argv)
+        code = int(args.run(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's last flush
+        return code
     except Heli3DoFError as exc:
-        print(f"heli3dof: error: {exc}", file=sys.stderr)
-        return 2
-    return int(code or 0)
+        return _fail(f"heli3dof: error: {exc}", 2)
+    except KeyboardInterrupt:
+        return _fail("heli3dof: interrupted", 130)
+    except BrokenPipeError:
+        _silence_stdout()
+        return 141
+    except OSError as exc:  # a file the user named or asked for that cannot be read or written
+        where = f" {exc.filename}" if exc.filename else ""
+        return _fail(f"heli3dof: error:{where}: {exc.strerror or exc}", 2)
+
+
+def _fail(message: str, code: int) -> int:
+    """Print one line to stderr (quietly skipped when stderr is closed too); return `code`."""
+    try:
+        print(message.replace("\n", " "), file=sys.stderr, flush=True)
+    except OSError:
+        pass
+    return code
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so that the interpreter's last flush finds no closed pipe."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

@@ -23,6 +23,7 @@ from .metrics import Metrics, compute_metrics
 from .paths import SCENARIOS
 from .plots import plot_elevations, plot_estimates, plot_front_voltage
 from .results_io import atomic_file, write_json, write_scenario_run
+from .run_folder import make_folder
 from .scenario import load_scenario, run_scenario
 
 MODES = ("off", "eq14", "exact")
@@ -74,8 +75,7 @@ def _tracking_row(name: str, r: Result, m: Metrics, wall: float) -> str:
 def run_demo(out: Path, scenarios: Path = SCENARIOS) -> bool:
     """Run every demo scenario (from the folder `scenarios`), write the figures and the summary into
     `out`; True if the checks pass."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_folder(Path(out))
     start = time.perf_counter()
     runs: dict[str, tuple[Result, Metrics, float]] = {}
     print("disturbance rejection at hover (dip: largest elevation drop below the reference after the onset)")

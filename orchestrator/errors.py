@@ -8,10 +8,12 @@ class Heli3DoFError(Exception):
 class ConfigError(Heli3DoFError):
     """A bad parameter set, scenario or study file: names the file, key, value and what is allowed."""
 
-    def __init__(self, file: object, key: str, value: object, allowed: str) -> None:
+    def __init__(self, file: object, key: str, value: object, allowed: str,
+                 message: str | None = None) -> None:
+        """`message` replaces the standard wording "FILE: key 'K' has value V; allowed: A"."""
         self.file, self.key, self.value, self.allowed = file, key, value, allowed
         where = f"{file}: " if file else ""
-        super().__init__(f"{where}key '{key}' has value {value!r}; allowed: {allowed}")
+        super().__init__(message or f"{where}key '{key}' has value {value!r}; allowed: {allowed}")
 
 
 class DesignError(Heli3DoFError):

@@ -222,6 +222,14 @@ class _Windows:
         self.log_windows: list[list[int]] = []
         self.logs = list(logs)
         self.V = [np.clip(lg.V, -v_max, v_max) for lg in logs]
+        short = [lg for lg in logs if len(lg.time) < L]
+        if short:  # a log that gives no window is refused, not silently dropped
+            raise IdentificationError(
+                f"log too short for one window of {L * h:g} s ({L} samples): "
+                + ", ".join(f"{lg.name} ({len(lg.time)} samples, {(len(lg.time) - 1) * h:g} s)"
+                            for lg in short)
+                + "; allowed: logs of at least one window each (leave the short log out, or give a "
+                "shorter --window)")
         for i, lg in enumerate(logs):
             n = len(lg.time)
             count = n // L
@@ -239,10 +247,6 @@ class _Windows:
         self.starts = np.array(starts, dtype=int)
         self.owner = np.array(owner, dtype=int)
         self.W = len(starts)
-        if self.W == 0:
-            shortest = min(len(lg.time) for lg in logs) * h
-            raise IdentificationError(f"the logs are too short for one window of {window:g} s (longest "
-                                      f"{shortest:g} s); allowed: logs of at least one window (--window)")
         self.Y = np.array(Y)            # (W, L, 3)
         self.S = np.array(S).T.copy()   # (L-1, W)
         self.D = np.array(D).T.copy()

@@ -86,7 +86,11 @@ def resolve_path(name_or_path: str | Path) -> Path:
     candidate = MODELS / f"{name_or_path}.toml"
     if not candidate.exists():
         raise ConfigError(None, "parameter set", str(name_or_path),
-                          f"one of {available_sets()} or a path to a .toml file")
+                          f"the name of a set in {MODELS}: {', '.join(available_sets())}; or the path of a "
+                          f"parameter set .toml file",
+                          message=f"no parameter set named '{name_or_path}'; the sets in {MODELS} are "
+                                  f"{', '.join(available_sets())} (or give the path of a parameter set "
+                                  ".toml file)")
     return candidate
 
 

@@ -84,6 +84,19 @@ def check_interface(md: ModelDescription, variable_map: Mapping[str, str],
     return vrs
 
 
+def model_description(path: str | Path, what: str = "FMU") -> Any:
+    """fmpy's model description of an FMU file; FMUError naming the file when it is missing, not
+    a zip archive or has no valid modelDescription.xml."""
+    file = Path(path)
+    if not file.is_file():
+        raise FMUError(f"{what} {file} does not exist; allowed: an .fmu file")
+    try:
+        return read_model_description(str(file))
+    except Exception as exc:  # fmpy raises plain exceptions for unreadable files
+        raise FMUError(f"{file} is not a readable FMU: {exc}; allowed: an FMI 2 or 3 .fmu file (a zip "
+                       "archive holding modelDescription.xml)") from None
+
+
 class FMUPlant:
     """One FMU instance stepped by the master (see `orchestrator.master.Plant`)."""
 
@@ -92,12 +105,7 @@ class FMUPlant:
                  required_inputs: Sequence[str] = REQUIRED_INPUTS, instance_name: str = "plant",
                  initial_inputs: Sequence[float] | None = None) -> None:
         self.path = Path(path)
-        if not self.path.is_file():
-            raise FMUError(f"plant FMU {self.path} does not exist")
-        try:
-            self.md = read_model_description(str(self.path))
-        except Exception as exc:  # fmpy raises plain exceptions for unreadable files
-            raise FMUError(f"{self.path} is not a readable FMU: {exc}") from None
+        self.md = model_description(self.path, "plant FMU")
         self.variable_map = dict(variable_map or {})
         self.vrs = check_interface(self.md, self.variable_map, required_inputs, str(self.path))
         self.version = 2 if self.md.fmiVersion.startswith("2") else 3

@@ -159,16 +159,22 @@ def write_run(folder: Path, result: Result, formats: Sequence[str], signals: Seq
 def write_scenario_run(out: Path, scenario: Scenario, result: Result, metrics: Metrics,
                        wall_time: float) -> Path:
     """The files of a scenario's run into `out/<scenario name>/` (as `write_run`), the JSON holding
-    the scenario's name, description and file, the metrics and the wall-clock time (s). Files and
-    figure hold every `output.every`-th sample; the metrics are those of the full run. Returns
-    the folder."""
+    the scenario's name, description and file, the metrics and the wall-clock time (s), and
+    `run.json` (`orchestrator.run_folder.write_run_record`). Files and figure hold every
+    `output.every`-th sample; the metrics are those of the full run. The folder is replaced as a
+    whole when complete (`orchestrator.run_folder.replace_folder`): it never mixes two runs.
+    Returns the folder."""
+    from .run_folder import replace_folder, write_run_record
+
     folder = Path(out) / scenario.name
     every = scenario.output.every
     recorded = result if every == 1 else Result(result.data[::every], result.status, result.message)
     summary = {"scenario": scenario.name, "description": scenario.description,
                "file": str(scenario.file) if scenario.file else None,
                "compensation": scenario.compensation, **metrics.to_dict(), "wall_time": wall_time}
-    write_run(folder, recorded, scenario.output.formats, scenario.output.signals, summary,
-              title=f"{scenario.name}: {scenario.description}" if scenario.description else scenario.name,
-              scenario_file=scenario.file)
+    with replace_folder(folder) as tmp:
+        write_run(tmp, recorded, scenario.output.formats, scenario.output.signals, summary,
+                  title=f"{scenario.name}: {scenario.description}" if scenario.description else scenario.name,
+                  scenario_file=scenario.file)
+        write_run_record(tmp, scenario.name, scenario.file)
     return folder

@@ -66,6 +66,10 @@ EXCITATION_TYPES = ("step", "steps", "ramp", "chirp", "prbs")
 OUTPUT_FORMATS = ("csv", "mat", "json", "png", "svg")
 DEFAULT_FORMATS = ("csv", "mat", "json", "png")
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+#: s: the longest controller sample time a scenario may ask for (at least 50 Hz; docs/scenarios.md).
+MAX_SAMPLE_TIME = 0.02
+#: rad: a travel reference stays within half a turn of the start (every heading is within it).
+MAX_TRAVEL_REFERENCE = math.pi
 
 
 # --- the typed scenario ---------------------------------------------------------------------
@@ -326,17 +330,19 @@ def scenario_from_dict(data: dict[str, Any], file: Path | None = None) -> Scenar
                              stop_time)
     observer = _observer(top.table("observer"))
     compensation = _compensation(top.table("compensation"), observer)
-    ref = top.table("reference")
-    elevation = _reference(ref, "elevation")
-    travel = _reference(ref, "travel")
-    ref.done()
-    disturbances = _disturbances(top)
-    excitations = _excitations(top)
-    sensor = _sensor(top.table("sensor"))
     sim = top.table("simulation")
     max_angle = sim.number("max_angle", math.pi / 2, gt=0.0, unit="rad")
     max_rate = sim.number("max_rate", 50.0, gt=0.0, unit="rad/s")
     sim.done()
+    ref = top.table("reference")
+    elevation = _reference(ref, "elevation", stop_time, max_angle,
+                           "simulation.max_angle: a run beyond it is stopped as diverged")
+    travel = _reference(ref, "travel", stop_time, MAX_TRAVEL_REFERENCE,
+                        "half a turn either way from the start: every heading is within it")
+    ref.done()
+    disturbances = _disturbances(top)
+    excitations = _excitations(top)
+    sensor = _sensor(top.table("sensor"))
     output = _output(top.table("output"), controller.sample_time)
     top.done()
     return Scenario(name, description, stop_time, plant, controller, observer, compensation, elevation,
@@ -438,8 +444,18 @@ def _controller(d: _Table, c: _Table, plant: PlantSpec, plant_table: _Table, her
                          "set, or set design.allow_negative_hover = true to design for it anyway")
     d.done()
     ts = c.number("sample_time", DEFAULT_SAMPLE_TIME, gt=0.0, unit="s")
-    if ts > stop_time:
-        raise c.fail("sample_time", ts, f"a sample time (s) > 0 and <= stop_time ({stop_time:g} s)")
+    if ts > MAX_SAMPLE_TIME or ts > stop_time:
+        raise c.fail("sample_time", ts,
+                     f"a sample time > 0 s, <= {MAX_SAMPLE_TIME:g} s and <= stop_time ({stop_time:g} s): "
+                     "sampled slower than 50 Hz the loop no longer follows its design (the fastest "
+                     "default observer pole, 14 1/s, gets fewer than 3.5 samples per time constant; "
+                     "docs/scenarios.md)")
+    steps = round(stop_time / ts)
+    if abs(steps * ts - stop_time) > 1e-9 * stop_time:
+        below, above = math.floor(stop_time / ts) * ts, math.ceil(stop_time / ts) * ts
+        raise ConfigError(c.file, "stop_time", stop_time,
+                          f"a multiple of controller.sample_time ({ts:g} s), as the run records the samples "
+                          f"0, Ts, ..., stop_time: e.g. {below:.12g} or {above:.12g}")
     method = c.string("method", "riccati", choices=SERVO_METHODS)
     Q = _weights(c, "Q", 8, DEFAULT_Q, definite=False)
     R = _weights(c, "R", 2, DEFAULT_R, definite=True)
@@ -473,6 +489,13 @@ def _observer(t: _Table) -> ObserverSpec:
     method = t.string("method", "place", choices=OBSERVER_METHODS)
     poles: tuple[complex, ...] = tuple(complex(p) for p in DEFAULT_OBSERVER_POLES)
     process = measurement = None
+    for key in ("poles", "process_noise", "measurement_noise"):
+        applies = "place" if key == "poles" else "kalman"
+        if t.has(key) and method != applies:
+            other = ("the Kalman gain follows from process_noise and measurement_noise" if applies == "place"
+                     else "the placed poles are given by poles")
+            raise t.fail(key, t.data[key], f"no '{key}' with observer.method = '{method}': it applies to "
+                                          f"method = '{applies}' only ({other})")
     if method == "place":
         poles = _poles(t)
     else:
@@ -511,9 +534,11 @@ def _ramp(t: _Table) -> SignalSpec:
                       initial=t.number("initial", 0.0))
 
 
-def _reference(parent: _Table, name: str) -> SignalSpec:
+def _reference(parent: _Table, name: str, stop_time: float, limit: float, why: str) -> SignalSpec:
+    """A reference signal whose values over the run stay within ±`limit` rad (`why` says why)."""
     if _is_number(parent.data.get(name)):
-        return SignalSpec("constant", value=parent.number(name))
+        return _in_range(parent, name, SignalSpec("constant", value=parent.number(name)), stop_time, limit,
+                         why, "")
     if name not in parent.data:
         parent.read.append(name)
         return SignalSpec("constant")
@@ -534,7 +559,29 @@ def _reference(parent: _Table, name: str) -> SignalSpec:
     rate_limit = t.number("rate_limit", None, gt=0.0, unit="rad/s") if t.has("rate_limit") else None
     t.read.append("rate_limit")
     t.done()
-    return replace(spec, rate_limit=rate_limit)
+    return _in_range(parent, name, replace(spec, rate_limit=rate_limit), stop_time, limit, why, ".")
+
+
+def _in_range(parent: _Table, name: str, spec: SignalSpec, stop_time: float, limit: float, why: str,
+              sub: str) -> SignalSpec:
+    """`spec` if every value it takes over [0, stop_time] is within ±limit rad, else ConfigError
+    naming the key that takes it out (`sub` is "." for a signal table, "" for a bare number)."""
+    if spec.type == "constant":
+        values = [("value" if sub else "", spec.value)]
+    elif spec.type == "steps":
+        values = [("initial", spec.initial), *(("values", v) for v in spec.values)]
+    else:  # ramp: linear between start and stop, so its extremes are its two ends within the run
+        end = min(spec.stop, stop_time)
+        reached = spec.initial + spec.slope * max(0.0, end - spec.start)
+        values = [("initial", spec.initial), ("slope", reached)]
+    for key, value in values:
+        if abs(value) > limit:
+            shown = spec.slope if key == "slope" else list(spec.values) if key == "values" else value
+            reach = f" (the ramp reaches {value:.4g} rad at t = {end:g} s)" if key == "slope" else ""
+            raise parent.fail(f"{name}{sub}{key}", shown,
+                              f"{name} reference values within ±{limit:.4g} rad ({why}){reach}; angles are "
+                              f"in radians, not degrees")
+    return spec
 
 
 def _disturbances(top: _Table) -> tuple[DisturbanceSpec, ...]:

@@ -207,8 +207,13 @@ def test_missing_file(tmp_path: Path):
 
 
 def test_unparsable_file(tmp_path: Path):
-    exc = error_of(tmp_path, "stop_time = 1 2\n")
-    assert exc.key == "file" and "valid TOML" in exc.allowed
+    """file:line:column and what TOML expected (column 15: the '2' after "stop_time = 1 ")."""
+    path = write(tmp_path, "stop_time = 1 2\n")
+    with pytest.raises(ConfigError) as info:
+        load_scenario(path)
+    assert info.value.key == "file"
+    assert str(info.value) == (f"{path}:1:15: not valid TOML: "
+                               "Expected newline or end of document after a statement")
 
 
 @pytest.mark.parametrize("text, key, value", [
@@ -225,12 +230,26 @@ def test_unparsable_file(tmp_path: Path):
      "frequency = 2\n", "excitation[0].frequency", 2),
     ("stop_time = 1\n[[excitation]]\ntype = 'step'\ntime = 1\nvalue = 1\n[[excitation]]\ntype = 'step'\n"
      "time = 1\nvalue = 1\nslope = 2\n", "excitation[1].slope", 2),
-    ("stop_time = 1\n[observer]\nmethod = 'kalman'\npoles = [-1]\n", "observer.poles", [-1]),
 ])
 def test_unknown_keys_are_refused(tmp_path: Path, text: str, key: str, value: object):
     exc = error_of(tmp_path, text)
     assert exc.key == key and exc.value == value
     assert "known key" in exc.allowed or "one of" in exc.allowed
+
+
+@pytest.mark.parametrize("method, key, value, applies", [
+    ("kalman", "poles", [-1], "place"),
+    ("place", "process_noise", [0, 0, 0, 1], "kalman"),
+    ("place", "measurement_noise", [1, 1, 1], "kalman"),
+])
+def test_observer_key_of_the_other_method_says_so(tmp_path: Path, method: str, key: str, value: object,
+                                                  applies: str):
+    """A known key of [observer] that does not apply to the method is not called unknown."""
+    exc = error_of(tmp_path, f"stop_time = 1\n[observer]\nmethod = '{method}'\n{key} = {value}\n")
+    assert exc.key == f"observer.{key}" and exc.value == value
+    assert exc.allowed.startswith(f"no '{key}' with observer.method = '{method}': it applies to "
+                                  f"method = '{applies}' only")
+    assert "known key" not in exc.allowed
 
 
 @pytest.mark.parametrize("text, key", [
