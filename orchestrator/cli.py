@@ -170,12 +170,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:  # a file the user named or asked for that cannot be read or written
         where = f" {exc.filename}" if exc.filename else ""
         return _fail(f"heli3dof: error:{where}: {exc.strerror or exc}", 2)
+    except MemoryError as exc:  # e.g. the recording of a very long run
+        return _fail(f"heli3dof: error: not enough memory ({exc or 'MemoryError'}); a shorter stop_time, "
+                     "fewer runs or a larger output.interval need less", 2)
 
 
 def _fail(message: str, code: int) -> int:
-    """Print one line to stderr (quietly skipped when stderr is closed too); return `code`."""
+    """Print `message` as one line to stderr (the lines of a list joined by "; "; skipped when
+    stderr is closed too); return `code`."""
+    first, *rest = [line.strip() for line in message.splitlines() if line.strip()] or [""]
+    line = " ".join([first, "; ".join(item.removeprefix("- ") for item in rest)]).strip()
     try:
-        print(message.replace("\n", " "), file=sys.stderr, flush=True)
+        print(line, file=sys.stderr, flush=True)
     except OSError:
         pass
     return code

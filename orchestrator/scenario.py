@@ -70,6 +70,8 @@ NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 MAX_SAMPLE_TIME = 0.02
 #: rad: a travel reference stays within half a turn of the start (every heading is within it).
 MAX_TRAVEL_REFERENCE = math.pi
+#: The most samples (stop_time / sample_time) a run may have: 11.6 days of simulated time at 1 ms.
+MAX_SAMPLES = 10**9
 
 
 # --- the typed scenario ---------------------------------------------------------------------
@@ -340,10 +342,10 @@ def scenario_from_dict(data: dict[str, Any], file: Path | None = None) -> Scenar
     travel = _reference(ref, "travel", stop_time, MAX_TRAVEL_REFERENCE,
                         "half a turn either way from the start: every heading is within it")
     ref.done()
-    disturbances = _disturbances(top)
-    excitations = _excitations(top)
+    disturbances = _disturbances(top, controller.sample_time)
+    excitations = _excitations(top, controller.sample_time)
     sensor = _sensor(top.table("sensor"))
-    output = _output(top.table("output"), controller.sample_time)
+    output = _output(top.table("output"), controller.sample_time, stop_time)
     top.done()
     return Scenario(name, description, stop_time, plant, controller, observer, compensation, elevation,
                     travel, disturbances, sensor, max_angle, max_rate, output, excitations, file)
@@ -451,6 +453,11 @@ def _controller(d: _Table, c: _Table, plant: PlantSpec, plant_table: _Table, her
                      "default observer pole, 14 1/s, gets fewer than 3.5 samples per time constant; "
                      "docs/scenarios.md)")
     steps = round(stop_time / ts)
+    if steps > MAX_SAMPLES:
+        raise ConfigError(c.file, "stop_time", stop_time,
+                          f"at most {MAX_SAMPLES:.0e} samples of controller.sample_time ({ts:g} s), i.e. "
+                          f"stop_time <= {MAX_SAMPLES * ts:g} s (at about 1 µs a sample, a quarter of an "
+                          "hour of computing)")
     if abs(steps * ts - stop_time) > 1e-9 * stop_time:
         below, above = math.floor(stop_time / ts) * ts, math.ceil(stop_time / ts) * ts
         raise ConfigError(c.file, "stop_time", stop_time,
@@ -584,7 +591,7 @@ def _in_range(parent: _Table, name: str, spec: SignalSpec, stop_time: float, lim
     return spec
 
 
-def _disturbances(top: _Table) -> tuple[DisturbanceSpec, ...]:
+def _disturbances(top: _Table, ts: float) -> tuple[DisturbanceSpec, ...]:
     out = []
     for t in top.tables("disturbance"):
         kind = t.string("type", choices=DISTURBANCE_TYPES)
@@ -595,9 +602,12 @@ def _disturbances(top: _Table) -> tuple[DisturbanceSpec, ...]:
         elif kind == "ramp":
             spec = _ramp(t)
         elif kind == "gust":
+            rate = t.number("rate", gt=0.0, unit="gusts/s")
+            if rate > 1.0 / ts:
+                raise t.fail("rate", rate, f"a rate > 0 and <= 1 / controller.sample_time ({1.0 / ts:g} "
+                                           "gusts/s): at most one gust starting per sample on average")
             spec = SignalSpec("gust", amplitude=t.number("amplitude", ge=0.0, unit="N.m"),
-                              duration=t.number("duration", gt=0.0, unit="s"),
-                              rate=t.number("rate", gt=0.0, unit="gusts/s"),
+                              duration=t.number("duration", gt=0.0, unit="s"), rate=rate,
                               seed=t.integer("seed", 0, ge=0), mean=t.number("mean", 0.0, unit="N.m"))
         else:
             if channel != "w_d":
@@ -609,7 +619,8 @@ def _disturbances(top: _Table) -> tuple[DisturbanceSpec, ...]:
     return tuple(out)
 
 
-def _excitations(top: _Table) -> tuple[ExcitationSpec, ...]:
+def _excitations(top: _Table, ts: float) -> tuple[ExcitationSpec, ...]:
+    nyquist = 0.5 / ts
     out = []
     for t in top.tables("excitation"):
         kind = t.string("type", choices=EXCITATION_TYPES)
@@ -624,13 +635,21 @@ def _excitations(top: _Table) -> tuple[ExcitationSpec, ...]:
         elif kind == "ramp":
             spec = _ramp(t)
         elif kind == "chirp":
-            spec = SignalSpec("chirp", amplitude=t.number("amplitude", ge=0.0, unit="V"),
-                              f0=t.number("f0", ge=0.0, unit="Hz"), f1=t.number("f1", gt=0.0, unit="Hz"),
+            f0, f1 = t.number("f0", ge=0.0, unit="Hz"), t.number("f1", gt=0.0, unit="Hz")
+            for key, f in (("f0", f0), ("f1", f1)):
+                if f > nyquist:
+                    raise t.fail(key, f, f"a frequency <= {nyquist:g} Hz, the Nyquist frequency 1 / (2 "
+                                         "controller.sample_time): a faster chirp aliases")
+            spec = SignalSpec("chirp", amplitude=t.number("amplitude", ge=0.0, unit="V"), f0=f0, f1=f1,
                               start=t.number("start", 0.0, ge=0.0, unit="s"),
                               duration=t.number("duration", gt=0.0, unit="s"))
         else:
-            spec = SignalSpec("prbs", amplitude=t.number("amplitude", ge=0.0, unit="V"),
-                              bit_time=t.number("bit_time", gt=0.0, unit="s"),
+            bit_time = t.number("bit_time", gt=0.0, unit="s")
+            if bit_time < ts * (1.0 - 1e-9):
+                raise t.fail("bit_time", bit_time, f"a bit time >= controller.sample_time ({ts:g} s): "
+                                                   "the voltage is held over each sample, a shorter bit is "
+                                                   "not seen")
+            spec = SignalSpec("prbs", amplitude=t.number("amplitude", ge=0.0, unit="V"), bit_time=bit_time,
                               start=t.number("start", 0.0, ge=0.0, unit="s"),
                               duration=t.number("duration", gt=0.0, unit="s"),
                               seed=t.integer("seed", 0, ge=0))
@@ -657,7 +676,7 @@ def _sensor(t: _Table) -> SensorSpec:
     return SensorSpec(quantise, (counts[0], counts[1], counts[2]), noise, seed)
 
 
-def _output(t: _Table, sample_time: float) -> OutputSpec:
+def _output(t: _Table, sample_time: float, stop_time: float) -> OutputSpec:
     allowed = "a list of formats from " + ", ".join(f"'{f}'" for f in OUTPUT_FORMATS)
     formats = t.raw("formats", list(DEFAULT_FORMATS), allowed)
     if not isinstance(formats, list) or not all(isinstance(f, str) and f in OUTPUT_FORMATS for f in formats):
@@ -674,8 +693,9 @@ def _output(t: _Table, sample_time: float) -> OutputSpec:
     if t.has("interval"):
         interval = t.number("interval", gt=0.0, unit="s")
         every = round(interval / sample_time)
-        if every < 1 or abs(every * sample_time - interval) > 1e-9 * interval:
-            raise t.fail("interval", interval, f"a multiple of controller.sample_time ({sample_time:g} s)")
+        if every < 1 or abs(every * sample_time - interval) > 1e-9 * interval or interval > stop_time:
+            raise t.fail("interval", interval, f"a multiple of controller.sample_time ({sample_time:g} s), "
+                                               f"<= stop_time ({stop_time:g} s)")
     t.read.append("interval")
     t.done()
     return OutputSpec(tuple(dict.fromkeys(formats)), names, every)

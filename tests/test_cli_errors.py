@@ -47,6 +47,19 @@ CASES = [
      ["'controller.sample_time'", "0.5", "<= 0.02 s", "50 Hz"]),
     ("run-stop-time", {"s.toml": "stop_time = 1.0015\n"}, ["run", "s.toml"],
      ["'stop_time'", "1.0015", "a multiple of controller.sample_time (0.001 s)", "1.001 or 1.002"]),
+    ("run-too-many-samples", {"s.toml": "stop_time = 1e300\n"}, ["run", "s.toml"],
+     ["'stop_time'", "1e+300", "at most 1e+09 samples", "stop_time <= 1e+06 s"]),
+    ("run-interval-too-long", {"s.toml": "stop_time = 1\n[output]\ninterval = 2\n"}, ["run", "s.toml"],
+     ["'output.interval'", "2.0", "<= stop_time (1 s)"]),
+    ("run-gust-rate", {"s.toml": "stop_time = 1\n[[disturbance]]\ntype = 'gust'\namplitude = 1\n"
+                                 "duration = 1\nrate = 1e300\n"}, ["run", "s.toml"],
+     ["'disturbance[0].rate'", "1e+300", "<= 1 / controller.sample_time (1000 gusts/s)"]),
+    ("run-prbs-bit-time", {"s.toml": "stop_time = 1\n[[excitation]]\ntype = 'prbs'\namplitude = 1\n"
+                                     "bit_time = 1e-300\nduration = 1\n"}, ["run", "s.toml"],
+     ["'excitation[0].bit_time'", "1e-300", ">= controller.sample_time (0.001 s)"]),
+    ("run-chirp-nyquist", {"s.toml": "stop_time = 1\n[[excitation]]\ntype = 'chirp'\namplitude = 1\n"
+                                     "f0 = 0\nf1 = 600\nduration = 1\n"}, ["run", "s.toml"],
+     ["'excitation[0].f1'", "600", "<= 500 Hz, the Nyquist frequency"]),
     ("run-kalman-poles", {"s.toml": "stop_time = 1\n[observer]\nmethod = 'kalman'\n"
                                     "poles = [-8, -9, -10, -11, -12, -13, -14]\n"}, ["run", "s.toml"],
      ["'observer.poles'", "no 'poles' with observer.method = 'kalman'", "applies to method = 'place'"]),
@@ -61,6 +74,8 @@ CASES = [
     ("identify-short-log", {"short.csv": SHORT_LOG, "long.csv": LONG_LOG},
      ["identify", "short.csv", "long.csv", "--out", "x.toml"],
      ["short.csv (501 samples, 0.5 s)", "too short for one window of 1 s", "leave the short log out"]),
+    ("identify-no-excitation", {"long.csv": LONG_LOG}, ["identify", "long.csv", "--out", "x.toml"],
+     ["long.csv does not excite the plant enough", "asked for: thrust_e (", "; gravity_e ("]),
     ("identify-unknown-prior", {"long.csv": LONG_LOG}, ["identify", "long.csv", "--prior", "nope"],
      ["no parameter set named 'nope'"]),
     ("export-ssp-unknown-set", {}, ["export-ssp", "nope", "--out", "x.ssp"],
@@ -136,3 +151,20 @@ def test_ctrl_c_during_a_run_is_one_line_and_status_130(tmp_path: Path, fmus: di
     assert proc.returncode == 130
     assert err == "heli3dof: interrupted\n" and out == ""
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+def test_out_of_memory_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                   capsys: pytest.CaptureFixture[str]):
+    """A run too long for the memory (numpy's allocation error is a MemoryError) is a message."""
+    from orchestrator import scenario
+    from orchestrator.cli import main
+
+    def too_big(_: object) -> None:
+        raise MemoryError("Unable to allocate 74.5 GiB for an array with shape (10000000001,)")
+
+    monkeypatch.setattr(scenario, "run_scenario", too_big)
+    _write(tmp_path, {"s.toml": SHORT})
+    assert main(["run", str(tmp_path / "s.toml"), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err == ("heli3dof: error: not enough memory (Unable to allocate 74.5 GiB for an array with shape "
+                   "(10000000001,)); a shorter stop_time, fewer runs or a larger output.interval need less\n")

@@ -18,17 +18,9 @@ from orchestrator import run_folder
 from orchestrator.errors import Heli3DoFError
 from orchestrator.run_folder import RECORD, replace_folder
 
-from .test_cli import heli3dof
+from .test_cli import SHORT, heli3dof
 
-OLD = """name = "twice"
-stop_time = 2.0
-[[disturbance]]
-type = "step"
-time = 1.0
-value = 0.647
-[output]
-formats = ["csv", "mat", "json", "png", "svg"]
-"""
+OLD = SHORT.replace('name = "short"', 'name = "twice"')
 #: The same name, another disturbance, fewer formats.
 NEW = OLD.replace("value = 0.647", "value = 0.3").replace('"csv", "mat", "json", "png", "svg"',
                                                           '"csv", "json"')
