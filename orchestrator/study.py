@@ -46,6 +46,8 @@ DISTRIBUTIONS = ("normal", "uniform")
 DESIGN_MODES = ("nominal", "matched")
 TRACE_FORMATS = ("csv", "mat")
 FIGURE_FORMATS = ("png", "svg")
+#: The most runs a study may have (docs/batch.md).
+MAX_RUNS = 10**6
 #: Metrics that figures and `[report].metrics` may name (numbers of `orchestrator.metrics.Metrics`).
 METRICS = tuple(name for name in Metrics.__dataclass_fields__ if name not in ("status", "message"))
 DEFAULT_METRICS = ("elevation_dip", "settling_time")
@@ -410,6 +412,11 @@ def study_from_dict(data: dict[str, Any], file: Path) -> Study:
     study = Study(name, description, file, scenario_file, base, tuple(axes), mc, batch, output,
                   _report(top.table("report"), [a.key for a in axes], mc))
     top.done()
+    if study.n_runs > MAX_RUNS:  # every run's key and summary row is held in memory at the end
+        key, value = ("monte_carlo.runs", study.n_samples) if mc else ("matrix", f"{study.n_runs} runs")
+        raise ConfigError(file, key, value, f"a study of at most {MAX_RUNS:,} runs (cells x "
+                                            f"monte_carlo.runs; here {study.n_cells:,} cells): split it into "
+                                            "several studies")
     return _validate_cells(study, bool(changes.data))
 
 

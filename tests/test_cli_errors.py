@@ -84,6 +84,8 @@ CASES = [
      ["'--workers'", "-1", ">= 1, or 0 to run every run in this process"]),
     ("batch-dask-zero-workers", {"study.toml": STUDY},
      ["batch", "study.toml", "--workers", "0", "--backend", "dask"], ["'--workers'", "0", ">= 1"]),
+    ("batch-too-many-runs", {"study.toml": STUDY + "[monte_carlo]\nruns = 1000000000000\n"},
+     ["batch", "study.toml"], ["'monte_carlo.runs'", "1000000000000", "at most 1,000,000 runs"]),
     ("batch-missing", {}, ["batch", "none.toml"], ["none.toml", "no such file"]),
     ("build-fmu-out-is-file", {"out": "a file"}, ["build-fmu", "--out", "out"], ["out", "Not a directory"]),
     ("demo-out-is-file", {"out": "a file"}, ["demo", "--out", "out"],
