@@ -225,7 +225,7 @@ class _Windows:
         short = [lg for lg in logs if len(lg.time) < L]
         if short:  # a log that gives no window is refused, not silently dropped
             raise IdentificationError(
-                f"log too short for one window of {L * h:g} s ({L} samples): "
+                f"log too short for one window of {L * h:g} s: "
                 + ", ".join(f"{lg.name} ({len(lg.time)} samples, {(len(lg.time) - 1) * h:g} s)"
                             for lg in short)
                 + "; allowed: logs of at least one window each (leave the short log out, or give a "

@@ -89,7 +89,8 @@ def model_description(path: str | Path, what: str = "FMU") -> Any:
     a zip archive or has no valid modelDescription.xml."""
     file = Path(path)
     if not file.is_file():
-        raise FMUError(f"{what} {file} does not exist; allowed: an .fmu file")
+        problem = "is a folder, not a file" if file.is_dir() else "does not exist"
+        raise FMUError(f"{what} {file} {problem}; allowed: an .fmu file")
     try:
         return read_model_description(str(file))
     except Exception as exc:  # fmpy raises plain exceptions for unreadable files

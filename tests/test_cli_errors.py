@@ -30,6 +30,7 @@ stop_time = 1.0
 # (id, files to write: name -> text, arguments, every string the one line must hold)
 CASES = [
     ("info-missing", {}, ["info", "none.fmu"], ["none.fmu", "does not exist", "allowed: an .fmu file"]),
+    ("info-folder", {"d.fmu/x": ""}, ["info", "d.fmu"], ["FMU d.fmu is a folder, not a file"]),
     ("info-not-zip", {"fake.fmu": "not a zip"}, ["info", "fake.fmu"],
      ["fake.fmu", "not a readable FMU", "File is not a zip file", "allowed:"]),
     ("run-missing", {}, ["run", "none.toml"], ["none.toml", "no such file", "an existing scenario file"]),
