@@ -14,7 +14,7 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NoReturn
 
 from .errors import ConfigError, Heli3DoFError
 
@@ -40,7 +40,9 @@ def _build_fmu(args: argparse.Namespace) -> None:
 
 def _info(args: argparse.Namespace) -> None:
     from .fmu_info import info_text
+    from .plant import model_description
 
+    model_description(args.fmu)  # a clear message for a missing or broken file
     print(info_text(args.fmu), end="")
 
 
@@ -54,18 +56,18 @@ def _run(args: argparse.Namespace) -> int:
     import time
 
     from .results_io import write_scenario_run
+    from .run_folder import replace_folder
     from .scenario import load_scenario, run_scenario
 
     scenario = load_scenario(args.scenario, _assignments(args))
     start = time.perf_counter()
-    try:  # the signal files are streamed into the run's folder while it runs
-        result = run_scenario(scenario, Path(args.out) / scenario.name)
-    except OSError as exc:
-        raise Heli3DoFError(f"cannot write the results into {args.out}: {exc}") from None
-    wall = time.perf_counter() - start
-    metrics = result.metrics
-    try:
-        folder = write_scenario_run(Path(args.out), scenario, result, metrics, wall, streamed=True)
+    try:  # the signal files stream into a temporary folder that replaces the run's when complete
+        with replace_folder(Path(args.out) / scenario.name) as tmp:
+            result = run_scenario(scenario, tmp)
+            wall = time.perf_counter() - start
+            metrics = result.metrics
+            folder = write_scenario_run(Path(args.out), scenario, result, metrics, wall, streamed=True,
+                                        into=tmp)
     except OSError as exc:
         raise Heli3DoFError(f"cannot write the results into {args.out}: {exc}") from None
     print(summary_text(scenario.name, metrics, wall))
@@ -129,6 +131,13 @@ def _design(args: argparse.Namespace) -> None:
 EXIT_USAGE = "2: a bad command line, file or value (one line names the file, key, value and what is allowed)"
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (its subcommand parsers are of this class too)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _exits(*codes: str) -> str:
     return "exit status:\n  0: success\n" + "".join(f"  {c}\n" for c in (*codes, EXIT_USAGE))
 
@@ -169,10 +178,8 @@ def parser(command_name: str | None = None) -> argparse.ArgumentParser:
     """The command-line interface; with `command_name`, only that one of LAZY_COMMANDS is complete."""
     from . import __version__
 
-    p = argparse.ArgumentParser(prog="heli3dof", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog=_exits("1: the command ran and failed (see the command's help)",
-                                              "130: interrupted"))
+    p = _Parser(prog="heli3dof", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                epilog=_exits("1: the command ran and failed (see the command's help)", "130: interrupted"))
     p.add_argument("--version", action="version", version=f"heli3dof {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -244,18 +251,52 @@ def parser(command_name: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point: user errors print one clear message and exit 2, without a traceback.
+    """Entry point: a user error prints one line and exits 2, an interrupt (Ctrl-C) one line and
+    130, a closed output pipe (`heli3dof ... | head -1`) nothing and 141 (as a program that
+    SIGPIPE ended); never a traceback for any of them.
 
     A subcommand may return an exit status (e.g. `run`: 1 when the run diverged)."""
-    words = list(sys.argv[1:] if argv is None else argv)
-    command = next((w for w in words if not w.startswith("-")), None)
-    args = parser(command).parse_args(words)
     try:
-        code = args.run(args)
+        words = list(sys.argv[1:] if argv is None else argv)
+        command = next((w for w in words if not w.startswith("-")), None)
+        args = parser(command).parse_args(words)
+        code = int(args.run(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's last flush
+        return code
     except Heli3DoFError as exc:
-        print(f"heli3dof: error: {exc}", file=sys.stderr)
-        return 2
-    return int(code or 0)
+        return _fail(f"heli3dof: error: {exc}", 2)
+    except KeyboardInterrupt:
+        return _fail("heli3dof: interrupted", 130)
+    except BrokenPipeError:
+        _silence_stdout()
+        return 141
+    except OSError as exc:  # a file the user named or asked for that cannot be read or written
+        where = f" {exc.filename}" if exc.filename else ""
+        return _fail(f"heli3dof: error:{where}: {exc.strerror or exc}", 2)
+    except MemoryError as exc:  # e.g. the recording of a very long run
+        return _fail(f"heli3dof: error: not enough memory ({exc or 'MemoryError'}); a shorter stop_time, "
+                     "fewer runs or a larger output.interval need less", 2)
+
+
+def _fail(message: str, code: int) -> int:
+    """Print `message` as one line to stderr (the lines of a list joined by "; "; skipped when
+    stderr is closed too); return `code`."""
+    first, *rest = [line.strip() for line in message.splitlines() if line.strip()] or [""]
+    line = " ".join([first, "; ".join(item.removeprefix("- ") for item in rest)]).strip()
+    try:
+        print(line, file=sys.stderr, flush=True)
+    except OSError:
+        pass
+    return code
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so that the interpreter's last flush finds no closed pipe."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

@@ -163,12 +163,17 @@ def scenario_title(scenario: Scenario) -> str:
 
 
 def write_scenario_run(out: Path, scenario: Scenario, result: Result, metrics: Metrics,
-                       wall_time: float, streamed: bool = False) -> Path:
+                       wall_time: float, streamed: bool = False, into: Path | None = None) -> Path:
     """The files of a scenario's run into `out/<scenario name>/` (as `write_run`), the JSON holding
-    the scenario's name, description and file, the metrics and the wall-clock time (s). Files and
-    figure hold every `output.every`-th sample; the metrics are those of the full run.
-    `streamed`: the signal files are there already (`run_scenario(scenario, folder)`), and
-    `result` holds every `output.every`-th sample. Returns the folder."""
+    the scenario's name, description and file, the metrics and the wall-clock time (s), the
+    effective scenario as `scenario.toml`, and last `run.json` (`run_folder.write_run_record`).
+    Files and figure hold every `output.every`-th sample; the metrics are those of the full run.
+    The folder never mixes two runs: the files go into a temporary sibling that replaces it when
+    complete (`run_folder.replace_folder`), or, with `into`, into the caller's temporary folder
+    (`heli3dof run` streams the signal files there while the run goes: `streamed`, and `result`
+    then holds every `output.every`-th sample). Returns the folder."""
+    from .run_folder import replace_folder, write_run_record
+
     folder = Path(out) / scenario.name
     every = 1 if streamed else scenario.output.every
     recorded = result if every == 1 else Result(result.data[::every], result.status, result.message)
@@ -182,10 +187,18 @@ def write_scenario_run(out: Path, scenario: Scenario, result: Result, metrics: M
     elif "parquet" in formats:
         raise ValueError("write_scenario_run: parquet signal files are written while the run goes "
                          "(run_scenario with a folder)")
-    write_run(folder, recorded, formats, scenario.output.signals, summary, title=scenario_title(scenario))
     from .overrides import effective_toml
 
-    text = effective_toml(scenario)  # the scenario that ran: the file, or the file with --set changes
-    with atomic_file(folder / "scenario.toml", "wb") as f:
-        f.write(text)
+    def write(target: Path) -> None:
+        write_run(target, recorded, formats, scenario.output.signals, summary, title=scenario_title(scenario))
+        text = effective_toml(scenario)  # the scenario that ran: the file, or the file with --set changes
+        with atomic_file(target / "scenario.toml", "wb") as f:
+            f.write(text)
+        write_run_record(target, scenario.name, scenario.file)
+
+    if into is not None:
+        write(Path(into))
+    else:
+        with replace_folder(folder) as tmp:
+            write(tmp)
     return folder
