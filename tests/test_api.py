@@ -82,7 +82,8 @@ def test_run_result_and_save_round_trip(tmp_path: Path) -> None:
     assert df.index.name == "time" and np.array_equal(df["elevation"].to_numpy(), r["elevation"])
     assert df.attrs["units"]["w_d"] == "N.m"
     folder = r.save(tmp_path, formats=["csv", "json"])
-    assert sorted(p.name for p in folder.iterdir()) == ["metrics.json", "run.json", "scenario.toml", "signals.csv"]
+    names = sorted(p.name for p in folder.iterdir())
+    assert names == ["metrics.json", "run.json", "scenario.toml", "signals.csv"]
     # the written scenario is the one that ran: read back, it validates to the same scenario
     again = heli3dof.load_scenario(folder / "scenario.toml")
     assert again == r.scenario and again.stop_time == 5.5
