@@ -221,7 +221,7 @@ def test_a_run_over_its_time_is_marked_timeout(tmp_path: Path) -> None:
 name = "slow"
 base = "{BASE}"
 [set]
-stop_time = 30.0
+stop_time = 600.0  # s: about a second per run in the native kernel, far over the timeout
 [matrix]
 "compensation.mode" = ["off", "exact"]
 [batch]

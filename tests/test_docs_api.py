@@ -33,6 +33,6 @@ def test_every_code_block_of_the_api_page_runs(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "heli3dof.ConfigError" not in proc.stderr
     assert (tmp_path / "observer-sweep.png").stat().st_size > 10_000
-    assert sorted(os.listdir(tmp_path / "results" / "paper-exact")) == ["metrics.json", "scenario.toml",
-                                                                         "signals.csv"]
+    assert sorted(os.listdir(tmp_path / "results" / "paper-exact")) == ["metrics.json", "run.json",
+                                                                         "scenario.toml", "signals.csv"]
     assert "key 'disturbance[0].value' has value 'big'" in proc.stdout
