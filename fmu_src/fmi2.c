@@ -2,6 +2,7 @@
  * The FMI 2.0 layer: Co-Simulation and Model Exchange in one binary. It knows the standard
  * (function signatures, the state machine, statuses) and delegates everything else to plant.c.
  */
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -74,6 +75,15 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         }
         return NULL;
     }
+    if (fmuType != fmi2ModelExchange && fmuType != fmi2CoSimulation) {
+        if (functions->logger) {
+            char message[128];
+            snprintf(message, sizeof(message), "fmi2Instantiate: fmuType = %d is neither fmi2ModelExchange "
+                     "(%d) nor fmi2CoSimulation (%d).", (int)fmuType, (int)fmi2ModelExchange, (int)fmi2CoSimulation);
+            functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "logStatusError", message);
+        }
+        return NULL;
+    }
     if (!fmuGUID || strcmp(fmuGUID, HELI_INSTANTIATION_TOKEN) != 0) {
         if (functions->logger) {
             functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "logStatusError",
@@ -136,7 +146,8 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     CHECK_ARRAY("fmi2GetReal", vr, nvr)
     CHECK_ARRAY("fmi2GetReal", value, nvr)
     for (size_t i = 0; i < nvr; i++) {
-        if (plant_get_real(PLANT(c), vr[i], &value[i]) != PLANT_OK) return fmi2Error;
+        const PlantStatus status = plant_get_real(PLANT(c), vr[i], &value[i]);
+        if (status != PLANT_OK) return to_fmi2(status);
     }
     return fmi2OK;
 }
@@ -217,36 +228,25 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     BEGIN("fmi2GetFMUstate", MODES_ANY)
     CHECK_ARRAY("fmi2GetFMUstate", FMUstate, 1)
-    if (!*FMUstate) {
-        *FMUstate = calloc(1, sizeof(PlantState));
-        if (!*FMUstate) return fmi2Error;
-    }
-    memcpy(*FMUstate, &PLANT(c)->s, sizeof(PlantState));
-    return fmi2OK;
+    return to_fmi2(plant_snapshot_get(PLANT(c), "fmi2GetFMUstate", FMUstate));
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     BEGIN("fmi2SetFMUstate", MODES_ANY)
     CHECK_ARRAY("fmi2SetFMUstate", FMUstate, 1)
-    memcpy(&PLANT(c)->s, FMUstate, sizeof(PlantState));
-    return fmi2OK;
+    return to_fmi2(plant_snapshot_set(PLANT(c), "fmi2SetFMUstate", FMUstate));
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     BEGIN("fmi2FreeFMUstate", MODES_ANY)
-    if (FMUstate && *FMUstate) {
-        free(*FMUstate);
-        *FMUstate = NULL;
-    }
-    return fmi2OK;
+    return to_fmi2(plant_snapshot_free(PLANT(c), "fmi2FreeFMUstate", FMUstate));
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
     BEGIN("fmi2SerializedFMUstateSize", MODES_ANY)
     CHECK_ARRAY("fmi2SerializedFMUstateSize", FMUstate, 1)
     CHECK_ARRAY("fmi2SerializedFMUstateSize", size, 1)
-    *size = plant_serialized_size();
-    return fmi2OK;
+    return to_fmi2(plant_snapshot_size(PLANT(c), "fmi2SerializedFMUstateSize", FMUstate, size));
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[],
@@ -254,32 +254,17 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byt
     BEGIN("fmi2SerializeFMUstate", MODES_ANY)
     CHECK_ARRAY("fmi2SerializeFMUstate", FMUstate, 1)
     CHECK_ARRAY("fmi2SerializeFMUstate", serializedState, 1)
-    if (size < plant_serialized_size()) {
-        plant_log(PLANT(c), PLANT_ERROR, "logStatusError",
-                  "fmi2SerializeFMUstate: buffer of %zu bytes is too small (%zu needed).", size,
-                  plant_serialized_size());
-        return fmi2Error;
-    }
-    plant_serialize((const PlantState *)FMUstate, (unsigned char *)serializedState);
-    return fmi2OK;
+    return to_fmi2(plant_snapshot_serialize(PLANT(c), "fmi2SerializeFMUstate", FMUstate,
+                                           (unsigned char *)serializedState, size));
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
                                    fmi2FMUstate *FMUstate) {
-    PlantState state;
     BEGIN("fmi2DeSerializeFMUstate", MODES_ANY)
     CHECK_ARRAY("fmi2DeSerializeFMUstate", serializedState, 1)
     CHECK_ARRAY("fmi2DeSerializeFMUstate", FMUstate, 1)
-    if (plant_deserialize(PLANT(c), "fmi2DeSerializeFMUstate", (const unsigned char *)serializedState, size,
-                          &state) != PLANT_OK) {
-        return fmi2Error;
-    }
-    if (!*FMUstate) {
-        *FMUstate = calloc(1, sizeof(PlantState));
-        if (!*FMUstate) return fmi2Error;
-    }
-    memcpy(*FMUstate, &state, sizeof(PlantState));
-    return fmi2OK;
+    return to_fmi2(plant_snapshot_deserialize(PLANT(c), "fmi2DeSerializeFMUstate",
+                                             (const unsigned char *)serializedState, size, FMUstate));
 }
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],

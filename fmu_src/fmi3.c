@@ -217,7 +217,8 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
     CHECK_ARRAY("fmi3GetFloat64", values, nValues)
     if (check_counts(instance, "fmi3GetFloat64", nValueReferences, nValues) != fmi3OK) return fmi3Error;
     for (size_t i = 0; i < nValueReferences; i++) {
-        if (plant_get_real(PLANT(instance), valueReferences[i], &values[i]) != PLANT_OK) return fmi3Error;
+        const PlantStatus status = plant_get_real(PLANT(instance), valueReferences[i], &values[i]);
+        if (status != PLANT_OK) return to_fmi3(status);
     }
     return fmi3OK;
 }
@@ -371,36 +372,25 @@ fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
     BEGIN("fmi3GetFMUState", MODES_ANY)
     CHECK_ARRAY("fmi3GetFMUState", FMUState, 1)
-    if (!*FMUState) {
-        *FMUState = calloc(1, sizeof(PlantState));
-        if (!*FMUState) return fmi3Error;
-    }
-    memcpy(*FMUState, &PLANT(instance)->s, sizeof(PlantState));
-    return fmi3OK;
+    return to_fmi3(plant_snapshot_get(PLANT(instance), "fmi3GetFMUState", FMUState));
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
     BEGIN("fmi3SetFMUState", MODES_ANY)
     CHECK_ARRAY("fmi3SetFMUState", FMUState, 1)
-    memcpy(&PLANT(instance)->s, FMUState, sizeof(PlantState));
-    return fmi3OK;
+    return to_fmi3(plant_snapshot_set(PLANT(instance), "fmi3SetFMUState", FMUState));
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
     BEGIN("fmi3FreeFMUState", MODES_ANY)
-    if (FMUState && *FMUState) {
-        free(*FMUState);
-        *FMUState = NULL;
-    }
-    return fmi3OK;
+    return to_fmi3(plant_snapshot_free(PLANT(instance), "fmi3FreeFMUState", FMUState));
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
     BEGIN("fmi3SerializedFMUStateSize", MODES_ANY)
     CHECK_ARRAY("fmi3SerializedFMUStateSize", FMUState, 1)
     CHECK_ARRAY("fmi3SerializedFMUStateSize", size, 1)
-    *size = plant_serialized_size();
-    return fmi3OK;
+    return to_fmi3(plant_snapshot_size(PLANT(instance), "fmi3SerializedFMUStateSize", FMUState, size));
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[],
@@ -408,32 +398,17 @@ fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, f
     BEGIN("fmi3SerializeFMUState", MODES_ANY)
     CHECK_ARRAY("fmi3SerializeFMUState", FMUState, 1)
     CHECK_ARRAY("fmi3SerializeFMUState", serializedState, 1)
-    if (size < plant_serialized_size()) {
-        plant_log(PLANT(instance), PLANT_ERROR, "logStatusError",
-                  "fmi3SerializeFMUState: buffer of %zu bytes is too small (%zu needed).", size,
-                  plant_serialized_size());
-        return fmi3Error;
-    }
-    plant_serialize((const PlantState *)FMUState, (unsigned char *)serializedState);
-    return fmi3OK;
+    return to_fmi3(plant_snapshot_serialize(PLANT(instance), "fmi3SerializeFMUState", FMUState,
+                                           (unsigned char *)serializedState, size));
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size,
                                    fmi3FMUState *FMUState) {
-    PlantState state;
     BEGIN("fmi3DeserializeFMUState", MODES_ANY)
     CHECK_ARRAY("fmi3DeserializeFMUState", serializedState, 1)
     CHECK_ARRAY("fmi3DeserializeFMUState", FMUState, 1)
-    if (plant_deserialize(PLANT(instance), "fmi3DeserializeFMUState", (const unsigned char *)serializedState, size,
-                          &state) != PLANT_OK) {
-        return fmi3Error;
-    }
-    if (!*FMUState) {
-        *FMUState = calloc(1, sizeof(PlantState));
-        if (!*FMUState) return fmi3Error;
-    }
-    memcpy(*FMUState, &state, sizeof(PlantState));
-    return fmi3OK;
+    return to_fmi3(plant_snapshot_deserialize(PLANT(instance), "fmi3DeserializeFMUState",
+                                             (const unsigned char *)serializedState, size, FMUState));
 }
 
 fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],

@@ -92,6 +92,8 @@ static void apply_initial_state(PlantState *s) {
     s->x[7] = s->p.K_t * heli_saturate(s->u[1], s->p.V_max);
 }
 
+static PlantStatus check_state(Plant *plant, const char *where, const PlantState *s);
+
 Plant *plant_new(const char *instance_name, PlantInterface interface, PlantLogFunction *log,
                  void *environment, int debug_logging) {
     Plant *plant = (Plant *)calloc(1, sizeof(Plant));
@@ -102,10 +104,19 @@ Plant *plant_new(const char *instance_name, PlantInterface interface, PlantLogFu
     plant->environment = environment;
     plant->debug_logging = debug_logging;
     set_defaults(&plant->s);
+    if (check_state(plant, "Instantiate (the default values)", &plant->s) != PLANT_OK) {
+        free(plant);
+        return NULL;
+    }
     return plant;
 }
 
-void plant_free(Plant *plant) { free(plant); }
+void plant_free(Plant *plant) {
+    if (!plant) return;
+    for (size_t i = 0; i < plant->n_snapshots; i++) free(plant->snapshots[i]);
+    free(plant->snapshots);
+    free(plant);
+}
 
 void plant_reset(Plant *plant) { set_defaults(&plant->s); }
 
@@ -131,13 +142,8 @@ PlantStatus plant_enter_initialization(Plant *plant) {
 }
 
 PlantStatus plant_exit_initialization(Plant *plant) {
-    const char *rule = NULL;
-    const char *bad = heli_check_params(&plant->s.p, &rule);
     PlantState *s = &plant->s;
-    if (bad) return fail(plant, "Parameter %s is invalid: allowed is %s.", bad, rule);
-    if (!(isfinite(s->step_size) && s->step_size > 0.0)) {
-        return fail(plant, "Parameter %s is invalid: allowed is %s.", "step_size", "a finite number > 0");
-    }
+    if (check_state(plant, "ExitInitializationMode", s) != PLANT_OK) return PLANT_ERROR;
     apply_initial_state(s);
     heli_linear_system(&s->p, s->F, s->G);
     s->cached_h = 0.0;
@@ -184,9 +190,139 @@ static int input_index(unsigned vr) {
     }
 }
 
-PlantStatus plant_get_real(Plant *plant, unsigned vr, double *value) {
-    PlantState *s = &plant->s;
-    const double *slot = parameter_slot(s, vr);
+/* ---- validation: the one path for every value that enters an instance ---------------------- */
+/* Set values (setReal/setFloat64, setInteger/setInt32 in every mode), the defaults at
+ * instantiation, the state at the end of initialisation, and restored or deserialised snapshots
+ * all go through check_value / check_derived / check_state. The ranges are the table's min/max
+ * (variables.toml, generated into variables.h and both model descriptions). */
+
+static int all_finite(const double *v, int n) {
+    for (int i = 0; i < n; i++) {
+        if (!isfinite(v[i])) return 0;
+    }
+    return 1;
+}
+
+/* "where: the state's " or "" in front of a message about a value. */
+static const char *prefix(char *buffer, size_t size, const char *where) {
+    if (!where) return "";
+    snprintf(buffer, size, "%s: the state's ", where);
+    return buffer;
+}
+
+/* Error unless `value` may be variable vr: finite and in the table's range; tau_m also 0 or at
+ * least PLANT_TAU_M_SMALLEST. `where` is NULL for a set value, else the function checking a state. */
+static PlantStatus check_value(Plant *plant, const char *where, unsigned vr, double value) {
+    double lo = -HUGE_VAL, hi = HUGE_VAL;
+    char buffer[160];
+    const int ranged = heli_variable_range(vr, &lo, &hi);
+    const char *name, *kind;
+    if (isfinite(value) && value >= lo && value <= hi &&
+        !(vr == vr_tau_m && value > 0.0 && value < PLANT_TAU_M_SMALLEST)) {
+        return PLANT_OK;
+    }
+    name = heli_variable_name(vr);
+    kind = input_index(vr) >= 0 ? (where ? "input" : "Input") : (where ? "parameter" : "Parameter");
+    if (vr == vr_model) {
+        plant_log(plant, PLANT_ERROR, "logStatusError", "%s%s model = %.17g is refused: allowed is 0 (linear) or "
+                  "1 (nonlinear).", prefix(buffer, sizeof(buffer), where), kind, value);
+    } else if (vr == vr_tau_m) {
+        plant_log(plant, PLANT_ERROR, "logStatusError",
+                  "%s%s %s = %.17g is refused: allowed is 0 (no motor lag) or a number in [%g, %g].",
+                  prefix(buffer, sizeof(buffer), where), kind, name, value, PLANT_TAU_M_SMALLEST, hi);
+    } else if (ranged) {
+        plant_log(plant, PLANT_ERROR, "logStatusError",
+                  "%s%s %s = %.17g is refused: allowed is a finite number in [%g, %g].",
+                  prefix(buffer, sizeof(buffer), where), kind, name, value, lo, hi);
+    } else {
+        plant_log(plant, PLANT_ERROR, "logStatusError", "%s%s %s = %.17g is refused: it must be finite.",
+                  prefix(buffer, sizeof(buffer), where), kind, name, value);
+    }
+    return PLANT_ERROR;
+}
+
+/* Error unless the quantities derived from the parameters are usable: J_e, J_p finite and > 0,
+ * u0 finite. */
+static PlantStatus check_derived(Plant *plant, const char *where, const HeliParams *p) {
+    char buffer[160];
+    const double J_e = heli_elevation_inertia(p), J_p = heli_pitch_inertia(p), u0 = heli_hover_voltage(p);
+    const char *name = NULL, *from = NULL, *rule = "a finite number > 0";
+    double value = 0.0;
+    if (!(isfinite(J_e) && J_e > 0.0)) {
+        name = "J_e", from = "M_f, M_b, L_a, M_w, L_w", value = J_e;
+    } else if (!(isfinite(J_p) && J_p > 0.0)) {
+        name = "J_p", from = "M_f, M_b, L_h", value = J_p;
+    } else if (!isfinite(u0)) {
+        name = "u0", from = "M_f, M_b, M_w, L_a, L_w, g, K_t", value = u0, rule = "finite";
+    }
+    if (!name) return PLANT_OK;
+    plant_log(plant, PLANT_ERROR, "logStatusError",
+              "%s%s = %.17g (computed from %s) is refused: it must be %s.",
+              where ? prefix(buffer, sizeof(buffer), where) : "The derived quantity ", name, value, from, rule);
+    return PLANT_ERROR;
+}
+
+static const char *interface_name(PlantInterface interface) {
+    return interface == PLANT_CO_SIMULATION ? "Co-Simulation" : "Model Exchange";
+}
+
+/* The whole state: mode (a whitelist, by interface), every input and parameter, the derived
+ * quantities, the times and the continuous state. The cached matrices are not trusted: callers
+ * recompute them (refresh_derived). */
+static PlantStatus check_state(Plant *plant, const char *where, const PlantState *s) {
+    const unsigned mode = (unsigned)s->mode;
+    const unsigned allowed = MODE_INSTANTIATED | MODE_INIT | MODE_TERMINATED | MODE_ERROR |
+                             (plant->interface == PLANT_CO_SIMULATION ? MODE_STEP : MODE_EVENT | MODE_CONTINUOUS);
+    const char *rule = NULL, *bad;
+    if (!(mode & allowed) || (mode & (mode - 1u))) {
+        plant_log(plant, PLANT_ERROR, "logStatusError",
+                  "%s: the state's mode %u is not a mode of a %s instance.", where, mode,
+                  interface_name(plant->interface));
+        return PLANT_ERROR;
+    }
+    for (unsigned vr = 0; vr <= HELI_MAX_VR; vr++) {
+        const double *slot = parameter_slot((PlantState *)s, vr);
+        const int input = input_index(vr);
+        if (slot && check_value(plant, where, vr, *slot) != PLANT_OK) return PLANT_ERROR;
+        if (input >= 0 && check_value(plant, where, vr, s->u[input]) != PLANT_OK) return PLANT_ERROR;
+    }
+    if (check_value(plant, where, vr_model, (double)s->p.model) != PLANT_OK) return PLANT_ERROR;
+    bad = heli_check_params(&s->p, &rule);
+    if (bad) {
+        plant_log(plant, PLANT_ERROR, "logStatusError", "%s: parameter %s is invalid: allowed is %s.", where, bad, rule);
+        return PLANT_ERROR;
+    }
+    if (check_derived(plant, where, &s->p) != PLANT_OK) return PLANT_ERROR;
+    if (!isfinite(s->time) || !isfinite(s->start_time) || (s->stop_time_defined != 0 && s->stop_time_defined != 1) ||
+        (s->stop_time_defined && !(isfinite(s->stop_time) && s->stop_time >= s->start_time))) {
+        plant_log(plant, PLANT_ERROR, "logStatusError",
+                  "%s: the state's times are invalid (time %.17g, start %.17g, stop %.17g, stop defined %d): "
+                  "allowed are finite times with stop >= start.", where, s->time, s->start_time, s->stop_time,
+                  s->stop_time_defined);
+        return PLANT_ERROR;
+    }
+    if (!all_finite(s->x, HELI_NX)) {
+        plant_log(plant, PLANT_ERROR, "logStatusError", "%s: the state's continuous states must be finite.", where);
+        return PLANT_ERROR;
+    }
+    return PLANT_OK;
+}
+
+/* The linear model's matrices from the (validated) parameters; the step cache emptied. */
+static void refresh_derived(PlantState *s) {
+    heli_linear_system(&s->p, s->F, s->G);
+    s->cached_h = 0.0;
+}
+
+/* Discard for Model Exchange (the importer may retry with a smaller step), else Error. */
+static PlantStatus numerical_failure(const Plant *plant) {
+    return plant->interface == PLANT_MODEL_EXCHANGE ? PLANT_DISCARD : PLANT_ERROR;
+}
+
+/* ---- variables -------------------------------------------------------------------------- */
+
+static PlantStatus compute_real(const PlantState *s, unsigned vr, double *value) {
+    const double *slot = parameter_slot((PlantState *)s, vr);
     const int input = input_index(vr);
     double dx[HELI_NX], T_f, T_b;
     if (slot) {
@@ -225,21 +361,28 @@ PlantStatus plant_get_real(Plant *plant, unsigned vr, double *value) {
         case vr_u0: *value = heli_hover_voltage(&s->p); return PLANT_OK;
         default: break;
     }
-    plant_log(plant, PLANT_ERROR, "logStatusError", "Unknown value reference %u for a real variable.", vr);
     return PLANT_ERROR;
 }
 
-/* What a real parameter may be; NULL when any finite value is allowed. */
-static const char *parameter_rule(unsigned vr, double value) {
-    switch (vr) {
-        case vr_K_t: case vr_M_f: case vr_M_b: case vr_M_w: case vr_L_a: case vr_L_h:
-        case vr_L_w: case vr_V_max: case vr_step_size:
-            return value > 0.0 ? NULL : "a finite number > 0";
-        case vr_g: case vr_tau_m: case vr_b_e: case vr_b_p: case vr_b_t:
-            return value >= 0.0 ? NULL : "a finite number >= 0";
-        default:
-            return NULL;
+PlantStatus plant_get_real(Plant *plant, unsigned vr, double *value) {
+    double v = 0.0;
+    if (compute_real(&plant->s, vr, &v) != PLANT_OK) {
+        plant_log(plant, PLANT_ERROR, "logStatusError", "Unknown value reference %u for a real variable.", vr);
+        return PLANT_ERROR;
     }
+    if (!isfinite(v)) { /* only a computed quantity of a huge (but finite) state can get here */
+        plant_log(plant, numerical_failure(plant), "logStatusError",
+                  "%s = %g is not finite at the current state (t = %.17g).", heli_variable_name(vr), v,
+                  plant->s.time);
+        return numerical_failure(plant);
+    }
+    *value = v;
+    return PLANT_OK;
+}
+
+static PlantStatus fixed_parameter(Plant *plant, const char *name) {
+    return fail(plant, "Parameter %s is fixed: it can only be set before the end of initialization, not in %s.",
+                name, mode_name(plant->s.mode));
 }
 
 PlantStatus plant_set_real(Plant *plant, unsigned vr, double value) {
@@ -248,27 +391,19 @@ PlantStatus plant_set_real(Plant *plant, unsigned vr, double value) {
     const int input = input_index(vr);
     const char *name = heli_variable_name(vr);
     if (input >= 0) {
-        if (!isfinite(value)) {
-            plant_log(plant, PLANT_ERROR, "logStatusError",
-                      "Input %s = %g rejected: it must be a finite number.", name, value);
-            return PLANT_ERROR;
-        }
+        if (check_value(plant, NULL, vr, value) != PLANT_OK) return PLANT_ERROR;
         if (s->mode & MODE_TERMINATED) return fail(plant, "Input %s cannot be set in %s.", name, "Terminated");
         s->u[input] = value;
         if (s->mode == MODE_INIT) apply_initial_state(s);
         return PLANT_OK;
     }
     if (slot) {
-        const char *rule = isfinite(value) ? parameter_rule(vr, value) : "a finite number";
-        if (!(s->mode & (MODE_INSTANTIATED | MODE_INIT))) {
-            return fail(plant, "Parameter %s is fixed: it can only be set before the end of "
-                        "initialization, not in %s.", name, mode_name(s->mode));
-        }
-        if (rule) {
-            plant_log(plant, PLANT_ERROR, "logStatusError",
-                      "Parameter %s = %g rejected: allowed is %s.", name, value, rule);
-            return PLANT_ERROR;
-        }
+        PlantState candidate;
+        if (!(s->mode & (MODE_INSTANTIATED | MODE_INIT))) return fixed_parameter(plant, name);
+        if (check_value(plant, NULL, vr, value) != PLANT_OK) return PLANT_ERROR;
+        candidate.p = s->p;
+        *parameter_slot(&candidate, vr) = value;
+        if (check_derived(plant, NULL, &candidate.p) != PLANT_OK) return PLANT_ERROR;
         *slot = value;
         if (s->mode == MODE_INIT) apply_initial_state(s);
         return PLANT_OK;
@@ -293,13 +428,10 @@ PlantStatus plant_set_integer(Plant *plant, unsigned vr, int value) {
                   "Unknown value reference %u for an integer variable.", vr);
         return PLANT_ERROR;
     }
-    if (!(plant->s.mode & (MODE_INSTANTIATED | MODE_INIT))) {
-        return fail(plant, "Parameter %s is fixed: it can only be set before the end of "
-                    "initialization, not in %s.", "model", mode_name(plant->s.mode));
-    }
+    if (!(plant->s.mode & (MODE_INSTANTIATED | MODE_INIT))) return fixed_parameter(plant, "model");
     if (value != HELI_LINEAR && value != HELI_NONLINEAR) {
         plant_log(plant, PLANT_ERROR, "logStatusError",
-                  "Parameter model = %d rejected: allowed is 0 (linear) or 1 (nonlinear).", value);
+                  "Parameter model = %d is refused: allowed is 0 (linear) or 1 (nonlinear).", value);
         return PLANT_ERROR;
     }
     plant->s.p.model = value;
@@ -308,16 +440,11 @@ PlantStatus plant_set_integer(Plant *plant, unsigned vr, int value) {
 
 /* ---- co-simulation ---------------------------------------------------------------------- */
 
-static int all_finite(const double *v, int n) {
-    for (int i = 0; i < n; i++) {
-        if (!isfinite(v[i])) return 0;
-    }
-    return 1;
-}
-
 PlantStatus plant_do_step(Plant *plant, const char *function, double t, double h) {
     PlantState *s = &plant->s;
     const double tolerance = 1e-9 * (fabs(t) > 1.0 ? fabs(t) : 1.0);
+    const double end = t + h;
+    double next[HELI_NX];
     if (!(isfinite(h) && h > 0.0)) {
         plant_log(plant, PLANT_ERROR, "logStatusError",
                   "%s: communicationStepSize = %g must be a finite number > 0.", function, h);
@@ -329,13 +456,25 @@ PlantStatus plant_do_step(Plant *plant, const char *function, double t, double h
                   function, t, s->time);
         return PLANT_ERROR;
     }
-    if (s->stop_time_defined && t + h > s->stop_time + tolerance) {
+    if (!isfinite(end)) {
         plant_log(plant, PLANT_ERROR, "logStatusError",
-                  "%s: the step to %.17g goes past the stop time %.17g.", function, t + h, s->stop_time);
+                  "%s: the step from %.17g by communicationStepSize = %.17g ends at %g, which is not a "
+                  "representable time.", function, t, h, end);
+        return PLANT_ERROR;
+    }
+    if (!(end > t && end > s->time)) { /* also when t is a little behind the FMU's time */
+        plant_log(plant, PLANT_ERROR, "logStatusError",
+                  "%s: communicationStepSize = %.17g does not advance the time %.17g (t + h == t in double "
+                  "precision, or t + h is not past the FMU's time %.17g).", function, h, t, s->time);
+        return PLANT_ERROR;
+    }
+    if (s->stop_time_defined && end > s->stop_time + tolerance) {
+        plant_log(plant, PLANT_ERROR, "logStatusError",
+                  "%s: the step to %.17g goes past the stop time %.17g.", function, end, s->stop_time);
         return PLANT_ERROR;
     }
     if (s->p.model == HELI_LINEAR) {
-        double z[HELI_NZ], next[HELI_NX];
+        double z[HELI_NZ];
         if (s->cached_h != h) {
             heli_linear_discretise(s->F, s->G, h, s->Phi, s->Gam);
             s->cached_h = h;
@@ -347,23 +486,35 @@ PlantStatus plant_do_step(Plant *plant, const char *function, double t, double h
             for (int j = 0; j < HELI_NZ; j++) sum += s->Gam[i][j] * z[j];
             next[i] = sum;
         }
-        memcpy(s->x, next, sizeof(next));
     } else {
-        /* the fewest equal substeps no longer than step_size */
+        /* the fewest equal substeps no longer than step_size, at most PLANT_MAX_SUBSTEPS */
         const double ratio = h / s->step_size;
         const double steps = ceil(ratio - 1e-9 * ratio);
-        const long n = steps < 1.0 ? 1 : (long)steps;
-        const double dt = h / (double)n;
-        for (long k = 0; k < n; k++) heli_rk4_step(&s->p, s->x, s->u, dt);
+        long n;
+        double dt, smallest, largest;
+        if (!(steps <= (double)PLANT_MAX_SUBSTEPS)) {
+            heli_variable_range(vr_step_size, &smallest, &largest);
+            plant_log(plant, PLANT_DISCARD, "logStatusWarning",
+                      "%s: communicationStepSize = %.17g s would need %.6g RK4 substeps of at most step_size = "
+                      "%g s, more than the limit of %d per step: set a larger step_size (parameter, at most %g s), "
+                      "or take communication steps of at most %.17g s. The step was not taken.",
+                      function, h, steps, s->step_size, PLANT_MAX_SUBSTEPS, largest, s->step_size * PLANT_MAX_SUBSTEPS);
+            return PLANT_DISCARD;
+        }
+        n = steps < 1.0 ? 1 : (long)steps;
+        dt = h / (double)n;
+        memcpy(next, s->x, sizeof(next));
+        for (long k = 0; k < n; k++) heli_rk4_step(&s->p, next, s->u, dt);
     }
-    if (!all_finite(s->x, HELI_NX)) {
+    if (!all_finite(next, HELI_NX)) {
         s->mode = MODE_ERROR;
         plant_log(plant, PLANT_ERROR, "logStatusError",
-                  "%s: the state is no longer finite at t = %.17g (the simulation diverged).",
-                  function, t + h);
+                  "%s: the state is no longer finite at t = %.17g (the simulation diverged); the FMU keeps the "
+                  "last finite state, at t = %.17g.", function, end, s->time);
         return PLANT_ERROR;
     }
-    s->time = t + h;
+    memcpy(s->x, next, sizeof(next));
+    s->time = end;
     return PLANT_OK;
 }
 
@@ -402,8 +553,18 @@ PlantStatus plant_get_states(Plant *plant, double x[], size_t n) {
 }
 
 PlantStatus plant_get_derivatives(Plant *plant, double dx[], size_t n) {
+    double d[HELI_NX];
     if (check_count(plant, "GetDerivatives", n) != PLANT_OK) return PLANT_ERROR;
-    heli_derivatives(&plant->s.p, plant->s.x, plant->s.u, dx);
+    heli_derivatives(&plant->s.p, plant->s.x, plant->s.u, d);
+    for (int i = 0; i < HELI_NX; i++) {
+        if (!isfinite(d[i])) {
+            plant_log(plant, numerical_failure(plant), "logStatusWarning",
+                      "GetDerivatives: the derivative of state %d is %g at t = %.17g (the state is too large); "
+                      "a smaller integration step may avoid it.", i, d[i], plant->s.time);
+            return numerical_failure(plant);
+        }
+    }
+    memcpy(dx, d, sizeof(d));
     return PLANT_OK;
 }
 
@@ -413,28 +574,117 @@ PlantStatus plant_get_nominals(Plant *plant, double nominals[], size_t n) {
     return PLANT_OK;
 }
 
-/* ---- snapshots -------------------------------------------------------------------------- */
+/* ---- snapshots: a registry of the ones handed out --------------------------------------- */
 
 static const unsigned char MAGIC[8] = {'H', 'E', 'L', 'I', '3', 'D', 'O', 'F'};
 enum { HEADER = 16 };
 
-size_t plant_serialized_size(void) { return HEADER + sizeof(PlantState); }
+static size_t serialized_size(void) { return HEADER + sizeof(PlantState); }
 
-void plant_serialize(const PlantState *state, unsigned char *buffer) {
-    const unsigned int size = (unsigned int)sizeof(PlantState);
-    memcpy(buffer, MAGIC, sizeof(MAGIC));
-    memcpy(buffer + 8, HELI_TOKEN_HASH, 4);
-    memcpy(buffer + 12, &size, sizeof(size));
-    memcpy(buffer + HEADER, state, sizeof(PlantState));
+/* The index of a snapshot in the registry, or n_snapshots when it is not there. Compares the
+ * pointer only: an unknown one is never read. */
+static size_t find_snapshot(const Plant *plant, const void *snapshot) {
+    size_t i = 0;
+    while (i < plant->n_snapshots && (const void *)plant->snapshots[i] != snapshot) i++;
+    return i;
 }
 
-PlantStatus plant_deserialize(Plant *plant, const char *function, const unsigned char *buffer, size_t size,
-                              PlantState *state) {
+/* The registered snapshot `snapshot` is, or NULL after an error message. */
+static PlantState *known_snapshot(Plant *plant, const char *function, const void *snapshot) {
+    const size_t i = find_snapshot(plant, snapshot);
+    if (i < plant->n_snapshots) return plant->snapshots[i];
+    plant_log(plant, PLANT_ERROR, "logStatusError",
+              "%s: %p is not an FMU state of this instance (freed, from another instance or never handed "
+              "out); it was not used.", function, snapshot);
+    return NULL;
+}
+
+static PlantState *new_snapshot(Plant *plant, const char *function) {
+    PlantState *snapshot;
+    if (plant->n_snapshots == plant->snapshot_capacity) {
+        const size_t capacity = plant->snapshot_capacity ? 2 * plant->snapshot_capacity : 4;
+        PlantState **grown = (PlantState **)realloc(plant->snapshots, capacity * sizeof(*grown));
+        if (!grown) {
+            plant_log(plant, PLANT_ERROR, "logStatusError", "%s: out of memory.", function);
+            return NULL;
+        }
+        plant->snapshots = grown;
+        plant->snapshot_capacity = capacity;
+    }
+    snapshot = (PlantState *)calloc(1, sizeof(PlantState));
+    if (!snapshot) {
+        plant_log(plant, PLANT_ERROR, "logStatusError", "%s: out of memory.", function);
+        return NULL;
+    }
+    plant->snapshots[plant->n_snapshots++] = snapshot;
+    return snapshot;
+}
+
+/* The snapshot *snapshot names (when not NULL) or a new one; NULL after an error message. */
+static PlantState *target_snapshot(Plant *plant, const char *function, void **snapshot) {
+    PlantState *target = *snapshot ? known_snapshot(plant, function, *snapshot) : new_snapshot(plant, function);
+    if (target) *snapshot = target;
+    return target;
+}
+
+PlantStatus plant_snapshot_get(Plant *plant, const char *function, void **snapshot) {
+    PlantState *target = target_snapshot(plant, function, snapshot);
+    if (!target) return PLANT_ERROR;
+    memcpy(target, &plant->s, sizeof(PlantState));
+    return PLANT_OK;
+}
+
+PlantStatus plant_snapshot_set(Plant *plant, const char *function, const void *snapshot) {
+    const PlantState *source = known_snapshot(plant, function, snapshot);
+    if (!source || check_state(plant, function, source) != PLANT_OK) return PLANT_ERROR;
+    memcpy(&plant->s, source, sizeof(PlantState));
+    refresh_derived(&plant->s);
+    return PLANT_OK;
+}
+
+PlantStatus plant_snapshot_free(Plant *plant, const char *function, void **snapshot) {
+    size_t i;
+    if (!snapshot || !*snapshot) return PLANT_OK;
+    i = find_snapshot(plant, *snapshot);
+    if (!known_snapshot(plant, function, *snapshot)) return PLANT_ERROR;
+    free(plant->snapshots[i]);
+    plant->snapshots[i] = plant->snapshots[--plant->n_snapshots];
+    *snapshot = NULL;
+    return PLANT_OK;
+}
+
+PlantStatus plant_snapshot_size(Plant *plant, const char *function, const void *snapshot, size_t *size) {
+    if (!known_snapshot(plant, function, snapshot)) return PLANT_ERROR;
+    *size = serialized_size();
+    return PLANT_OK;
+}
+
+PlantStatus plant_snapshot_serialize(Plant *plant, const char *function, const void *snapshot,
+                                     unsigned char *buffer, size_t size) {
+    const unsigned int bytes = (unsigned int)sizeof(PlantState);
+    const PlantState *source = known_snapshot(plant, function, snapshot);
+    if (!source) return PLANT_ERROR;
+    if (size < serialized_size()) {
+        plant_log(plant, PLANT_ERROR, "logStatusError", "%s: buffer of %zu bytes is too small (%zu needed).",
+                  function, size, serialized_size());
+        return PLANT_ERROR;
+    }
+    memcpy(buffer, MAGIC, sizeof(MAGIC));
+    memcpy(buffer + 8, HELI_TOKEN_HASH, 4);
+    memcpy(buffer + 12, &bytes, sizeof(bytes));
+    memcpy(buffer + HEADER, source, sizeof(PlantState));
+    return PLANT_OK;
+}
+
+PlantStatus plant_snapshot_deserialize(Plant *plant, const char *function, const unsigned char *buffer,
+                                       size_t size, void **snapshot) {
     unsigned int stored = 0;
-    if (size != plant_serialized_size()) {
+    PlantState state, *target;
+    if (*snapshot && !known_snapshot(plant, function, *snapshot)) return PLANT_ERROR;
+    if (size != serialized_size()) {
         plant_log(plant, PLANT_ERROR, "logStatusError",
                   "%s: %zu bytes are not a state of this FMU (a state has %zu bytes).", function, size,
-                  plant_serialized_size());
+                  serialized_size());
         return PLANT_ERROR;
     }
     memcpy(&stored, buffer + 12, sizeof(stored));
@@ -445,6 +695,10 @@ PlantStatus plant_deserialize(Plant *plant, const char *function, const unsigned
                   "version of its model).", function);
         return PLANT_ERROR;
     }
-    memcpy(state, buffer + HEADER, sizeof(PlantState));
+    memcpy(&state, buffer + HEADER, sizeof(PlantState));
+    if (check_state(plant, function, &state) != PLANT_OK) return PLANT_ERROR;
+    target = target_snapshot(plant, function, snapshot);
+    if (!target) return PLANT_ERROR;
+    memcpy(target, &state, sizeof(PlantState));
     return PLANT_OK;
 }

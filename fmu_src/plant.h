@@ -53,6 +53,14 @@ typedef struct {
     double Gam[HELI_NX][HELI_NZ];
 } PlantState;
 
+/* The most RK4 substeps one communication step may take (about 0.2 s of work): a longer step is
+ * refused with Discard and a message saying to raise step_size or to take shorter steps. */
+#define PLANT_MAX_SUBSTEPS 1000000
+
+/* A time constant tau_m > 0 below this (s) is refused: the lag's rate 1/tau_m would be beyond
+ * any integration step (tau_m = 0 switches the lag off). */
+#define PLANT_TAU_M_SMALLEST 1e-6
+
 typedef struct {
     PlantState s;
     PlantInterface interface;
@@ -60,10 +68,16 @@ typedef struct {
     PlantLogFunction *log;
     void *environment;
     int debug_logging;
+    /* the snapshots (FMU states) this instance handed out and has not freed */
+    PlantState **snapshots;
+    size_t n_snapshots;
+    size_t snapshot_capacity;
 } Plant;
 
+/* NULL (after a message) when memory is short or the default values fail validation. */
 Plant *plant_new(const char *instance_name, PlantInterface interface, PlantLogFunction *log,
                  void *environment, int debug_logging);
+/* Frees the instance and every snapshot it handed out that was not freed. */
 void plant_free(Plant *plant);
 void plant_reset(Plant *plant);
 
@@ -99,10 +113,17 @@ PlantStatus plant_get_states(Plant *plant, double x[], size_t n);
 PlantStatus plant_get_derivatives(Plant *plant, double dx[], size_t n);
 PlantStatus plant_get_nominals(Plant *plant, double nominals[], size_t n);
 
-/* Snapshots: serialised form = header + PlantState. */
-size_t plant_serialized_size(void);
-void plant_serialize(const PlantState *state, unsigned char *buffer);
-PlantStatus plant_deserialize(Plant *plant, const char *function, const unsigned char *buffer, size_t size,
-                              PlantState *state);
+/* Snapshots (FMU states). Each is a PlantState the instance allocated and keeps in its registry;
+ * a pointer that is not there (freed, from another instance, random) is refused without being
+ * read. A state is restored only after the checks a set value gets (the one validation path).
+ * Serialised form = header (magic, model hash, size) + PlantState. */
+PlantStatus plant_snapshot_get(Plant *plant, const char *function, void **snapshot);
+PlantStatus plant_snapshot_set(Plant *plant, const char *function, const void *snapshot);
+PlantStatus plant_snapshot_free(Plant *plant, const char *function, void **snapshot);
+PlantStatus plant_snapshot_size(Plant *plant, const char *function, const void *snapshot, size_t *size);
+PlantStatus plant_snapshot_serialize(Plant *plant, const char *function, const void *snapshot,
+                                     unsigned char *buffer, size_t size);
+PlantStatus plant_snapshot_deserialize(Plant *plant, const char *function, const unsigned char *buffer,
+                                       size_t size, void **snapshot);
 
 #endif

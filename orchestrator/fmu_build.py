@@ -133,11 +133,39 @@ def render_header(model: Model) -> str:
         if v.start is not None:
             value = repr(float(v.start)) if v.type == "real" else str(int(v.start))
             lines.append(f"#define HELI_START_{c_name(v.name)} {value}")
+    lines += _render_ranges(model)
     lines += ["", "/* The variable's name, or NULL for an unknown value reference. */",
               "static inline const char *heli_variable_name(unsigned vr) {", "    switch (vr) {"]
     lines += [f'        case {v.vr}: return "{v.name}";' for v in model.variables]
     lines += ["        default: return (const char *)0;", "    }", "}", "", "#endif", ""]
     return "\n".join(lines)
+
+
+def _render_ranges(model: Model) -> list[str]:
+    """`heli_variable_range`: the table's min/max of every variable that has them."""
+    lines = ["", f"#define HELI_MAX_VR {max(v.vr for v in model.variables)}", "",
+             "/* The allowed range [*min, *max] (inclusive) of a variable: 1, or 0 when it has none. */",
+             "static inline int heli_variable_range(unsigned vr, double *min, double *max) {",
+             "    switch (vr) {"]
+    for v in model.variables:
+        if v.min is not None and v.max is not None:
+            lines.append(f"        case {v.vr}: *min = {float(v.min)!r}; *max = {float(v.max)!r}; return 1;")
+    lines += ["        default: return 0;", "    }", "}"]
+    return lines
+
+
+def check_ranges(model: Model) -> None:
+    """FMUError unless every input and parameter has min <= start <= max."""
+    for v in model.variables:
+        if v.causality not in ("input", "parameter"):
+            continue
+        if v.min is None or v.max is None:
+            raise FMUError(f"{TABLE}: {v.causality} {v.name} has no min/max: every input and parameter "
+                           "needs its physical range")
+        start = v.start if v.start is not None else 0.0
+        if not v.min <= start <= v.max:
+            raise FMUError(f"{TABLE}: {v.name} starts at {start!r}, outside its range "
+                           f"[{v.min!r}, {v.max!r}]")
 
 
 # ---- model descriptions ------------------------------------------------------------------------
@@ -302,9 +330,10 @@ def render_documentation(model: Model) -> str:
     rows = []
     for v in model.variables:
         start = "" if v.start is None else _number(v.start)
+        allowed = "" if v.min is None or v.max is None else f"[{v.min:g}, {v.max:g}]"
         rows.append("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in
                                      (v.name, v.vr, v.causality, v.variability, v.unit or "", start,
-                                      v.description)) + "</tr>")
+                                      allowed, v.description)) + "</tr>")
     template = (FMU_SRC / "documentation.html").read_text()
     return template.replace("{{version}}", __version__).replace("{{variables}}", "\n".join(rows))
 
@@ -365,6 +394,7 @@ def build_fmus(out: Path = FMU_BUILD, sanitize: bool = False) -> dict[int, Path]
     """Build both FMUs into `out`; returns {2: path, 3: path}."""
     out = Path(out)
     model = load_model()
+    check_ranges(model)
     generated = out / "generated"
     generate(generated, model)
     binaries = compile_binaries(out / ("cmake-asan" if sanitize else "cmake"), generated, sanitize)

@@ -103,15 +103,20 @@ def test_model_exchange_instance_refuses_do_step(open_plant) -> None:
 
 def test_divergence_is_an_error_with_the_time(open_plant, version: int) -> None:
     h = open_plant(version)
-    # thrusts of 1e308 N each: their sum overflows, as a numerically diverging run would
-    h.initialize({"K_t": 1.0, "V_max": 1e308, "V_f": 1e308, "V_b": 1e308})
+    # the largest friction allowed makes the elevation rate stiff: RK4 at 1 ms is unstable for it
+    # (h b_e / J_e ~ 10 > 2.8) and the state grows past the double range within one 0.1 s step
+    h.initialize({"b_e": 1e4, "V_f": 10.0, "V_b": 10.0})
     status = OK
     t = 0.0
     while status == OK and t < 10:
+        before = h.get(STATES)
         status = h.status_of(lambda t=t: h.do_step(t, 0.1))
         t += 0.1
     assert status == ERROR
     assert any("diverged" in m for m in h.errors()), h.messages
+    # the FMU keeps the last finite state and its time
+    assert h.get(STATES) == before and all(map(math.isfinite, before))
+    assert h.get(["time"])[0] == pytest.approx(t - 0.1)
     assert h.status_of(lambda: h.do_step(h.get(["time"])[0], 0.1)) == ERROR  # stays in error
 
 

@@ -14,8 +14,8 @@
  * rest), each error must be logged (naming the variable where there is one) and no OK call may
  * log an error. Any deviation is printed and the exit status is 1.
  *
- * With the extra argument `leak` it deliberately loses one FMU state at the end: the negative
- * control that shows the leak checkers really look.
+ * With the extra argument `leak` it deliberately loses one instance and its FMU state at the end:
+ * the negative control that shows the leak checkers really look.
  *
  * Value references and start values come from the FMU's own sources/variables.h (-I), so the
  * driver follows the variable table.
@@ -28,11 +28,9 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "fmi2FunctionTypes.h"
-#include "fmi3FunctionTypes.h"
+#include "fmu_api.h"
 #include "variables.h"
 
-enum { S_OK = 0, S_ERROR = 3 }; /* the same numbers in fmi2Status and fmi3Status */
 enum { N_STEPS = 100, N_OUT = 6, N_SNAP = 10 };
 
 static int failures = 0;
@@ -56,7 +54,8 @@ typedef struct {
     int verbose;
 } Log;
 
-static void log_message(Log *log, int status, const char *message) {
+static void on_message(void *environment, int status, const char *message) {
+    Log *log = (Log *)environment;
     if (log->verbose) fprintf(stderr, "[status %d] %s\n", status, message ? message : "(null)");
     if (status < S_ERROR) return;
     log->errors++;
@@ -64,207 +63,15 @@ static void log_message(Log *log, int status, const char *message) {
     if (!log->expecting_error) fail(__LINE__, "unexpected error message: %s%s", log->last, "");
 }
 
-static void logger2(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
-                    fmi2String message, ...) {
-    (void)name;
-    (void)category;
-    log_message((Log *)env, (int)status, message);
-}
 
-static void logger3(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message) {
-    (void)category;
-    log_message((Log *)env, (int)status, message);
-}
-
-/* ---- the API of one FMI version, resolved with dlsym ----------------------------------------- */
-
-#define FMI2_FUNCTIONS(X)                                                                         \
-    X(fmi2, Instantiate) X(fmi2, FreeInstance) X(fmi2, SetupExperiment)                           \
-    X(fmi2, EnterInitializationMode) X(fmi2, ExitInitializationMode) X(fmi2, Terminate)           \
-    X(fmi2, Reset) X(fmi2, GetReal) X(fmi2, SetReal) X(fmi2, SetInteger) X(fmi2, DoStep)          \
-    X(fmi2, GetFMUstate) X(fmi2, SetFMUstate) X(fmi2, FreeFMUstate) X(fmi2, SerializedFMUstateSize) \
-    X(fmi2, SerializeFMUstate) X(fmi2, DeSerializeFMUstate) X(fmi2, EnterContinuousTimeMode)      \
-    X(fmi2, SetTime) X(fmi2, GetContinuousStates) X(fmi2, SetContinuousStates)                    \
-    X(fmi2, GetDerivatives)
-
-#define FMI3_FUNCTIONS(X)                                                                         \
-    X(fmi3, InstantiateCoSimulation) X(fmi3, InstantiateModelExchange) X(fmi3, FreeInstance)      \
-    X(fmi3, EnterInitializationMode) X(fmi3, ExitInitializationMode) X(fmi3, Terminate)           \
-    X(fmi3, Reset) X(fmi3, GetFloat64) X(fmi3, SetFloat64) X(fmi3, SetInt32) X(fmi3, DoStep)      \
-    X(fmi3, GetFMUState) X(fmi3, SetFMUState) X(fmi3, FreeFMUState) X(fmi3, SerializedFMUStateSize) \
-    X(fmi3, SerializeFMUState) X(fmi3, DeserializeFMUState) X(fmi3, EnterContinuousTimeMode)      \
-    X(fmi3, SetTime) X(fmi3, GetContinuousStates) X(fmi3, SetContinuousStates)                    \
-    X(fmi3, GetContinuousStateDerivatives)
-
-#define MEMBER(prefix, name) prefix##name##TYPE *name;
-
-typedef struct {
-    FMI2_FUNCTIONS(MEMBER)
-} Fmi2Api;
-
-typedef struct {
-    FMI3_FUNCTIONS(MEMBER)
-} Fmi3Api;
-
-typedef struct {
-    int version;
-    const char *token;
-    Fmi2Api f2;
-    Fmi3Api f3;
-} Api;
-
-static int resolve(void *lib, const char *name, void *target, size_t size) {
-    void *symbol = dlsym(lib, name);
-    if (!symbol) {
-        fail(__LINE__, "symbol %s not found in the FMU binary%s", name, "");
-        return 0;
-    }
-    memcpy(target, &symbol, size); /* object pointer to function pointer, without a cast warning */
-    return 1;
-}
-
-#define RESOLVE2(prefix, name) ok &= resolve(lib, #prefix #name, &api->f2.name, sizeof(void *));
-#define RESOLVE3(prefix, name) ok &= resolve(lib, #prefix #name, &api->f3.name, sizeof(void *));
-
-static int load(Api *api, const char *path) {
-    int ok = 1;
-    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (!lib) {
-        fail(__LINE__, "dlopen failed: %s%s", dlerror(), "");
-        return 0;
-    }
-    /* The library is never dlclose()d: valgrind and LeakSanitizer need it mapped to name the
-     * frames of a leak they report at exit. */
-    if (api->version == 2) {
-        FMI2_FUNCTIONS(RESOLVE2)
-    } else {
-        FMI3_FUNCTIONS(RESOLVE3)
-    }
-    return ok;
-}
-
-/* ---- one instance, either version ------------------------------------------------------------ */
-
-typedef struct {
-    const Api *api;
-    void *c;
-    int me;
-    double start_time;
-    Log *log;
-    fmi2CallbackFunctions callbacks;
-} Instance;
-
-static void *allocate(size_t n, size_t size) { return calloc(n, size); }
-
-static int instantiate(Instance *in, const Api *api, const char *name, int me, const char *token, Log *log) {
-    memset(in, 0, sizeof(*in));
-    in->api = api;
-    in->me = me;
-    in->log = log;
-    if (api->version == 2) {
-        in->callbacks.logger = logger2;
-        in->callbacks.allocateMemory = allocate;
-        in->callbacks.freeMemory = free;
-        in->callbacks.componentEnvironment = log;
-        in->c = api->f2.Instantiate(name, me ? fmi2ModelExchange : fmi2CoSimulation, token, "", &in->callbacks,
-                                    fmi2False, fmi2False);
-    } else if (me) {
-        in->c = api->f3.InstantiateModelExchange(name, token, NULL, fmi3False, fmi3False, log, logger3);
-    } else {
-        in->c = api->f3.InstantiateCoSimulation(name, token, NULL, fmi3False, fmi3False, fmi3False, fmi3False,
-                                                NULL, 0, log, logger3, NULL);
-    }
-    return in->c != NULL;
-}
-
-static void free_instance(Instance *in) {
-    if (in->api->version == 2) in->api->f2.FreeInstance(in->c);
-    else in->api->f3.FreeInstance(in->c);
-    in->c = NULL;
-}
-
-#define CALL(in, f2call, f3call) ((in)->api->version == 2 ? (int)(in)->api->f2.f2call : (int)(in)->api->f3.f3call)
-
-static int setup(Instance *in, double start) {
-    in->start_time = start;
-    if (in->api->version == 2) return (int)in->api->f2.SetupExperiment(in->c, fmi2False, 0.0, start, fmi2False, 0.0);
-    return S_OK; /* FMI 3 passes the start time to EnterInitializationMode */
-}
-
-static int enter_init(Instance *in) {
-    return CALL(in, EnterInitializationMode(in->c),
-                EnterInitializationMode(in->c, fmi3False, 0.0, in->start_time, fmi3False, 0.0));
-}
-
-static int exit_init(Instance *in) { return CALL(in, ExitInitializationMode(in->c), ExitInitializationMode(in->c)); }
-static int terminate(Instance *in) { return CALL(in, Terminate(in->c), Terminate(in->c)); }
-static int reset(Instance *in) { return CALL(in, Reset(in->c), Reset(in->c)); }
-
-static int set_real(Instance *in, unsigned vr, double value) {
-    const fmi2ValueReference r2 = vr;
-    const fmi3ValueReference r3 = vr;
-    return CALL(in, SetReal(in->c, &r2, 1, &value), SetFloat64(in->c, &r3, 1, &value, 1));
-}
-
-static int set_int(Instance *in, unsigned vr, int value) {
-    const fmi2ValueReference r2 = vr;
-    const fmi3ValueReference r3 = vr;
-    const fmi2Integer v2 = value;
-    const fmi3Int32 v3 = value;
-    return CALL(in, SetInteger(in->c, &r2, 1, &v2), SetInt32(in->c, &r3, 1, &v3, 1));
-}
-
-static int get_reals(Instance *in, const unsigned *vr, size_t n, double *values) {
-    fmi2ValueReference r2[16];
-    fmi3ValueReference r3[16];
-    for (size_t i = 0; i < n; i++) r2[i] = r3[i] = vr[i];
-    return CALL(in, GetReal(in->c, r2, n, values), GetFloat64(in->c, r3, n, values, n));
-}
-
-static int do_step(Instance *in, double t, double h) {
-    fmi3Boolean event = fmi3True, terminate_now = fmi3True, early = fmi3True;
-    fmi3Float64 last = -1.0;
-    int status = CALL(in, DoStep(in->c, t, h, fmi2False), DoStep(in->c, t, h, fmi3False, &event, &terminate_now, &early, &last));
-    if (in->api->version == 3 && status == S_OK && (event || terminate_now || early || last != t + h)) {
+/* fmi3DoStep must report no event, no termination, no early return and the step's end time. */
+static int step(Instance *in, double t, double h) {
+    const int status = do_step(in, t, h);
+    if (in->api->version == 3 && status == S_OK &&
+        (in->event || in->terminate_now || in->early || in->last != t + h)) {
         fail(__LINE__, "fmi3DoStep: unexpected event/terminate/earlyReturn/lastSuccessfulTime%s%s", "", "");
     }
     return status;
-}
-
-static int get_state(Instance *in, void **state) { return CALL(in, GetFMUstate(in->c, state), GetFMUState(in->c, state)); }
-static int set_state(Instance *in, void *state) { return CALL(in, SetFMUstate(in->c, state), SetFMUState(in->c, state)); }
-static int free_state(Instance *in, void **state) { return CALL(in, FreeFMUstate(in->c, state), FreeFMUState(in->c, state)); }
-
-static int serialized_size(Instance *in, void *state, size_t *size) {
-    return CALL(in, SerializedFMUstateSize(in->c, state, size), SerializedFMUStateSize(in->c, state, size));
-}
-
-static int serialize(Instance *in, void *state, unsigned char *buffer, size_t size) {
-    return CALL(in, SerializeFMUstate(in->c, state, (fmi2Byte *)buffer, size),
-                SerializeFMUState(in->c, state, (fmi3Byte *)buffer, size));
-}
-
-static int deserialize(Instance *in, const unsigned char *buffer, size_t size, void **state) {
-    return CALL(in, DeSerializeFMUstate(in->c, (const fmi2Byte *)buffer, size, state),
-                DeserializeFMUState(in->c, (const fmi3Byte *)buffer, size, state));
-}
-
-static int enter_continuous(Instance *in) {
-    return CALL(in, EnterContinuousTimeMode(in->c), EnterContinuousTimeMode(in->c));
-}
-
-static int set_time(Instance *in, double t) { return CALL(in, SetTime(in->c, t), SetTime(in->c, t)); }
-
-static int get_states(Instance *in, double *x, size_t n) {
-    return CALL(in, GetContinuousStates(in->c, x, n), GetContinuousStates(in->c, x, n));
-}
-
-static int set_states(Instance *in, const double *x, size_t n) {
-    return CALL(in, SetContinuousStates(in->c, x, n), SetContinuousStates(in->c, x, n));
-}
-
-static int get_derivatives(Instance *in, double *dx, size_t n) {
-    return CALL(in, GetDerivatives(in->c, dx, n), GetContinuousStateDerivatives(in->c, dx, n));
 }
 
 /* ---- expectations ---------------------------------------------------------------------------- */
@@ -312,7 +119,7 @@ static double run(Instance *in, int cycle, double out[N_OUT]) {
     for (int k = 0; k < N_STEPS; k++) {
         const double h = STEPS[(k + cycle) % 4];
         if (k == N_STEPS / 2) OK(set_real(in, vr_w_d, 0.1 * (cycle % 4)));
-        OK(do_step(in, t, h));
+        OK(step(in, t, h));
         t += h;
     }
     OK(get_reals(in, OUTPUTS, N_OUT, out));
@@ -324,7 +131,7 @@ static double run(Instance *in, int cycle, double out[N_OUT]) {
 
 /* N_SNAP steps of 1 ms from t; the outputs afterwards. */
 static void advance(Instance *in, double t, double out[N_OUT]) {
-    for (int k = 0; k < N_SNAP; k++, t += 1e-3) OK(do_step(in, t, 1e-3));
+    for (int k = 0; k < N_SNAP; k++, t += 1e-3) OK(step(in, t, 1e-3));
     OK(get_reals(in, OUTPUTS, N_OUT, out));
 }
 
@@ -389,14 +196,14 @@ static void co_simulation_cycle(const Api *api, Log *log, int cycle) {
     ERR(set_real(&in, vr_V_b, INFINITY), "V_b");
     ERR(set_real(&in, vr_M_f, HELI_START_M_f), "M_f");
     ERR(set_int(&in, vr_model, 0), "model");
-    ERR(do_step(&in, t + 1.0, 1e-3), "currentCommunicationPoint");
-    ERR(do_step(&in, t, -1e-3), "communicationStepSize");
+    ERR(step(&in, t + 1.0, 1e-3), "currentCommunicationPoint");
+    ERR(step(&in, t, -1e-3), "communicationStepSize");
     ERR(enter_init(&in), "Initialization");
-    OK(do_step(&in, t, 1e-3)); /* still usable after rejected calls */
+    OK(step(&in, t, 1e-3)); /* still usable after rejected calls */
 
     /* reset: a second run equals the first bitwise */
     OK(terminate(&in));
-    ERR(do_step(&in, t + 1e-3, 1e-3), "Terminated");
+    ERR(step(&in, t + 1e-3, 1e-3), "Terminated");
     OK(reset(&in));
     run(&in, cycle, again);
     if (!same_bits(out, again, N_OUT)) fail(__LINE__, "the run after reset differs from the first%s%s", "", "");
@@ -407,13 +214,13 @@ static void co_simulation_cycle(const Api *api, Log *log, int cycle) {
     ERR(set_real(&in, vr_tau_m, -1.0), "tau_m");
     ERR(set_real(&in, vr_L_a, NAN), "L_a");
     ERR(set_int(&in, vr_model, 7), "model");
-    ERR(do_step(&in, 0.0, 1e-3), "DoStep");
+    ERR(step(&in, 0.0, 1e-3), "DoStep");
     ERR(exit_init(&in), "ExitInitializationMode");
     OK(setup(&in, 0.0));
     OK(enter_init(&in));
-    ERR(do_step(&in, 0.0, 1e-3), "DoStep");
+    ERR(step(&in, 0.0, 1e-3), "DoStep");
     OK(exit_init(&in));
-    OK(do_step(&in, 0.0, 1e-3));
+    OK(step(&in, 0.0, 1e-3));
     free_instance(&in);
 }
 
@@ -431,9 +238,9 @@ static void model_exchange_cycle(const Api *api, Log *log, int cycle) {
     OK(enter_init(&in));
     OK(set_real(&in, vr_V_f, 5.0));
     OK(exit_init(&in));
-    ERR(do_step(&in, 0.0, 1e-3), "DoStep");
+    ERR(step(&in, 0.0, 1e-3), "DoStep");
     OK(enter_continuous(&in));
-    ERR(do_step(&in, 0.0, 1e-3), "DoStep");
+    ERR(step(&in, 0.0, 1e-3), "DoStep");
     for (int k = 1; k <= 5; k++) { /* explicit Euler, just to drive the calls */
         OK(get_states(&in, x, HELI_N_STATES));
         OK(get_derivatives(&in, dx, HELI_N_STATES));
@@ -448,14 +255,15 @@ static void model_exchange_cycle(const Api *api, Log *log, int cycle) {
     free_instance(&in);
 }
 
-/* The negative control: a snapshot whose pointer is dropped, so that nothing refers to it. */
+/* The negative control: an instance with a snapshot, both dropped, so that nothing refers to them
+ * (FreeInstance frees the snapshots an instance still has, so a lost snapshot alone is no leak). */
 static void lose_a_state(const Api *api, Log *log) {
     Instance in;
     void *state = NULL;
     if (!instantiate(&in, api, "leaky", 0, api->token, log)) return;
     OK(get_state(&in, &state));
     state = NULL;
-    free_instance(&in);
+    in.c = NULL;
 }
 
 int main(int argc, char **argv) {
