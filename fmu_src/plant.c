@@ -440,6 +440,18 @@ PlantStatus plant_set_integer(Plant *plant, unsigned vr, int value) {
 
 /* ---- co-simulation ---------------------------------------------------------------------- */
 
+/* Whether the scaling and squaring of expm([F G; 0 0] h) stays in normal doubles: h times the
+ * largest entry (times the size) well below the double range. Beyond, the scaled matrix would
+ * underflow and the "exact" step return the state unchanged. */
+static int linear_step_representable(const PlantState *s, double h) {
+    double largest = 0.0;
+    for (int i = 0; i < HELI_NX; i++) {
+        for (int j = 0; j < HELI_NX; j++) largest = fmax(largest, fabs(s->F[i][j]));
+        for (int j = 0; j < HELI_NZ; j++) largest = fmax(largest, fabs(s->G[i][j]));
+    }
+    return largest * h * (HELI_NX + HELI_NZ) < 1e300;
+}
+
 PlantStatus plant_do_step(Plant *plant, const char *function, double t, double h) {
     PlantState *s = &plant->s;
     const double tolerance = 1e-9 * (fabs(t) > 1.0 ? fabs(t) : 1.0);
@@ -476,6 +488,13 @@ PlantStatus plant_do_step(Plant *plant, const char *function, double t, double h
     if (s->p.model == HELI_LINEAR) {
         double z[HELI_NZ];
         if (s->cached_h != h) {
+            if (!linear_step_representable(s, h)) {
+                plant_log(plant, PLANT_DISCARD, "logStatusWarning",
+                          "%s: communicationStepSize = %.17g s is too long for the linear model's matrix "
+                          "exponential (h times the largest rate overflows its scaling): take shorter steps. The "
+                          "step was not taken.", function, h);
+                return PLANT_DISCARD;
+            }
             heli_linear_discretise(s->F, s->G, h, s->Phi, s->Gam);
             s->cached_h = h;
         }

@@ -28,9 +28,9 @@ import pytest
 from .c_drivers import FUZZ, Target, compile_driver, report, run
 
 SEED = int(os.environ.get("HELI_FUZZ_SEED", "20261215"))
-CASES = int(os.environ.get("HELI_FUZZ_CASES", "5000"))
+CASES = int(os.environ.get("HELI_FUZZ_CASES", "20000"))
 BATCH = 500
-#: s per batch of BATCH cases (natively a batch takes well under a second)
+#: s per batch of BATCH cases (natively a batch takes about 0.2 s)
 TIMEOUT = 60.0
 SUMMARY = re.compile(r"(\d+) calls, (\d+) OK \((\d+) steps\), (\d+) refused, slowest call ([0-9.]+) s")
 
@@ -75,7 +75,7 @@ def targets(fmus: dict[int, str]) -> dict[int, Target]:
 
 
 def test_random_call_sequences(fuzzer: Path, targets: dict[int, Target], version: int) -> None:
-    """CASES cases (5,000 in CI) from a fixed seed: 0 crashes, 0 hangs, 0 deviations."""
+    """CASES cases (20,000 in CI) from a fixed seed: 0 crashes, 0 hangs, 0 deviations."""
     outcome = Outcome()
     for first in range(0, CASES, BATCH):
         count = min(BATCH, CASES - first)

@@ -127,6 +127,19 @@ def test_the_linear_model_takes_a_huge_step_exactly(open_plant, version: int) ->
     assert h.get(["time"]) == [1e6] and all(map(math.isfinite, h.get(STATES)))
 
 
+def test_a_linear_step_beyond_the_matrix_exponential_is_discarded(open_plant, version: int) -> None:
+    """Found by the fuzzer: doStep(t, DBL_MAX) on the linear model returned OK with the state
+    unchanged when every entry of F h stayed finite (the scaled matrix underflowed to zero, so
+    Phi = I), and NaN (a divergence error) otherwise."""
+    h = open_plant(version)
+    h.initialize({"model": 0, "V_f": 4.5})
+    h.do_step(0.0, 0.01)
+    before = h.get(["time", *STATES])
+    assert h.status_of(lambda: h.do_step(0.01, 1.7976931348623157e308)) == DISCARD
+    assert "too long for the linear model" in [m for s, _, m in h.messages if s == DISCARD][-1]
+    assert h.get(["time", *STATES]) == before
+
+
 # ---- item 3: time that does not move -------------------------------------------------------------
 
 @pytest.mark.parametrize("start,t,step",

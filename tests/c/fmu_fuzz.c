@@ -301,7 +301,10 @@ static void op_step(Case *k, Rng *r) {
     if (known && memcmp(after.x, before.x, sizeof(after.x)) == 0) {
         for (int i = 0; i < HELI_NX; i++) {
             if (fabs(h * dx[i]) > 1e-8 * fabs(before.x[i]) + 1e-300) {
-                fail("an OK step froze the state", heli_variable_name(REALS[6 + (i < 6 ? i : 0)]));
+                char detail[200];
+                snprintf(detail, sizeof(detail), "state %d = %.17g, derivative %.17g, t = %.17g, h = %.17g", i,
+                         before.x[i], dx[i], t, h);
+                fail("an OK step froze the state", detail);
                 break;
             }
         }
