@@ -13,7 +13,7 @@
  * with values from the whole double range (subnormals, huge, negative, NaN, infinities, random
  * bits, the range bounds and the next doubles beyond them), any call in any mode, steps of any
  * size from the FMU's time or elsewhere, snapshots got, set, freed, serialised, deserialised from
- * corrupted bytes, and pointers that are freed, from another instance or random.
+ * corrupted bytes, pointers that are freed, from another instance or random, and NULL arguments.
  * After every call it checks:
  *   - the status is OK, Warning, Discard or Error (never Fatal, never another number);
  *   - a refused call (Discard, Error) logged a message of its status, a refused setter's message
@@ -553,6 +553,34 @@ static void op_snapshot(Case *k, Rng *r) {
     }
 }
 
+/* NULL where an array or a result pointer belongs (with a count > 0): refused, without effect. */
+static void op_null(Case *k, Rng *r) {
+    const PlantState before = look(k);
+    const fmi2ValueReference vr2 = vr_V_f;
+    const fmi3ValueReference vr3 = vr_V_f;
+    double values[8] = {0};
+    void *none = NULL;
+    int status = S_OK;
+    const char *call = "?";
+    clear(k->log);
+    switch (below(r, 6)) {
+        case 0:
+            call = "GetReal(NULL references)";
+            status = CALL(&k->in, GetReal(k->in.c, NULL, 3, values), GetFloat64(k->in.c, NULL, 3, values, 3));
+            break;
+        case 1:
+            call = "SetReal(NULL values)";
+            status = CALL(&k->in, SetReal(k->in.c, &vr2, 1, NULL), SetFloat64(k->in.c, &vr3, 1, NULL, 1));
+            break;
+        case 2: call = "GetFMUstate(NULL)", status = get_state(&k->in, NULL); break;
+        case 3: call = "SerializedFMUstateSize(NULL size)", status = serialized_size(&k->in, k->probe, NULL); break;
+        case 4: call = "DeSerializeFMUstate(NULL bytes)", status = deserialize(&k->in, NULL, k->size, &none); break;
+        default: call = "SetContinuousStates(NULL)", status = set_states(&k->in, NULL, HELI_NX); break;
+    }
+    judge(k, call, status, &before, seconds(), NULL);
+    if (status != S_ERROR || none) fail("a NULL argument was not refused", call);
+}
+
 /* A legal start: set-up, parameters in range, initialisation (and continuous-time mode for ME). */
 static void legal_start(Case *k, Rng *r) {
     static const unsigned params[] = {vr_M_f, vr_M_b, vr_M_w, vr_K_t, vr_L_a, vr_tau_m, vr_b_e, vr_step_size, vr_V_f,
@@ -616,6 +644,8 @@ static void run_case(const Api *api, Log *log, uint64_t seed, long long index, S
         else if (op < 12) op_set_real(&k, &r);
         else if (op < 13) op_get_reals(&k);
         else if (op < 14) op_life_cycle(&k, &r);
+        else if (op < 19) op_snapshot(&k, &r);
+        else if (below(&r, 4) == 0) op_null(&k, &r);
         else op_snapshot(&k, &r);
     }
     free(k.buffer);
