@@ -186,10 +186,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     BEGIN("fmi2SetReal", MODES_SET)
     CHECK_ARRAY("fmi2SetReal", vr, nvr)
     CHECK_ARRAY("fmi2SetReal", value, nvr)
-    for (size_t i = 0; i < nvr; i++) {
-        if (plant_set_real(PLANT(c), vr[i], value[i]) != PLANT_OK) return fmi2Error;
-    }
-    return fmi2OK;
+    return to_fmi2(plant_set_reals(PLANT(c), vr, nvr, value));
 }
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
@@ -197,10 +194,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     BEGIN("fmi2SetInteger", MODES_SET)
     CHECK_ARRAY("fmi2SetInteger", vr, nvr)
     CHECK_ARRAY("fmi2SetInteger", value, nvr)
-    for (size_t i = 0; i < nvr; i++) {
-        if (plant_set_integer(PLANT(c), vr[i], value[i]) != PLANT_OK) return fmi2Error;
-    }
-    return fmi2OK;
+    return to_fmi2(plant_set_integers(PLANT(c), vr, nvr, value));
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,

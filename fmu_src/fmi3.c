@@ -229,10 +229,7 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
     CHECK_ARRAY("fmi3SetFloat64", valueReferences, nValueReferences)
     CHECK_ARRAY("fmi3SetFloat64", values, nValues)
     if (check_counts(instance, "fmi3SetFloat64", nValueReferences, nValues) != fmi3OK) return fmi3Error;
-    for (size_t i = 0; i < nValueReferences; i++) {
-        if (plant_set_real(PLANT(instance), valueReferences[i], values[i]) != PLANT_OK) return fmi3Error;
-    }
-    return fmi3OK;
+    return to_fmi3(plant_set_reals(PLANT(instance), valueReferences, nValueReferences, values));
 }
 
 fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
@@ -255,10 +252,7 @@ fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference valueRef
     CHECK_ARRAY("fmi3SetInt32", valueReferences, nValueReferences)
     CHECK_ARRAY("fmi3SetInt32", values, nValues)
     if (check_counts(instance, "fmi3SetInt32", nValueReferences, nValues) != fmi3OK) return fmi3Error;
-    for (size_t i = 0; i < nValueReferences; i++) {
-        if (plant_set_integer(PLANT(instance), valueReferences[i], values[i]) != PLANT_OK) return fmi3Error;
-    }
-    return fmi3OK;
+    return to_fmi3(plant_set_integers(PLANT(instance), valueReferences, nValueReferences, values));
 }
 
 /* Types this FMU has no variables of: an empty request is fine, anything else an unknown reference. */

@@ -210,9 +210,10 @@ static const char *prefix(char *buffer, size_t size, const char *where) {
     return buffer;
 }
 
-/* Error unless `value` may be variable vr: finite and in the table's range; tau_m also 0 or at
- * least PLANT_TAU_M_SMALLEST. `where` is NULL for a set value, else the function checking a state. */
-static PlantStatus check_value(Plant *plant, const char *where, unsigned vr, double value) {
+/* OK when `value` may be variable vr: finite and in the table's range; tau_m also 0 or at least
+ * PLANT_TAU_M_SMALLEST. Else `refusal`, after a message of that status. `where` is NULL for a
+ * set value, else the function checking a state. */
+static PlantStatus check_value(Plant *plant, const char *where, unsigned vr, double value, PlantStatus refusal) {
     double lo = -HUGE_VAL, hi = HUGE_VAL;
     char buffer[160];
     const int ranged = heli_variable_range(vr, &lo, &hi);
@@ -224,26 +225,26 @@ static PlantStatus check_value(Plant *plant, const char *where, unsigned vr, dou
     name = heli_variable_name(vr);
     kind = input_index(vr) >= 0 ? (where ? "input" : "Input") : (where ? "parameter" : "Parameter");
     if (vr == vr_model) {
-        plant_log(plant, PLANT_ERROR, "logStatusError", "%s%s model = %.17g is refused: allowed is 0 (linear) or "
+        plant_log(plant, refusal, "logStatusError", "%s%s model = %.17g is refused: allowed is 0 (linear) or "
                   "1 (nonlinear).", prefix(buffer, sizeof(buffer), where), kind, value);
     } else if (vr == vr_tau_m) {
-        plant_log(plant, PLANT_ERROR, "logStatusError",
+        plant_log(plant, refusal, "logStatusError",
                   "%s%s %s = %.17g is refused: allowed is 0 (no motor lag) or a number in [%g, %g].",
                   prefix(buffer, sizeof(buffer), where), kind, name, value, PLANT_TAU_M_SMALLEST, hi);
     } else if (ranged) {
-        plant_log(plant, PLANT_ERROR, "logStatusError",
+        plant_log(plant, refusal, "logStatusError",
                   "%s%s %s = %.17g is refused: allowed is a finite number in [%g, %g].",
                   prefix(buffer, sizeof(buffer), where), kind, name, value, lo, hi);
     } else {
-        plant_log(plant, PLANT_ERROR, "logStatusError", "%s%s %s = %.17g is refused: it must be finite.",
+        plant_log(plant, refusal, "logStatusError", "%s%s %s = %.17g is refused: it must be finite.",
                   prefix(buffer, sizeof(buffer), where), kind, name, value);
     }
-    return PLANT_ERROR;
+    return refusal;
 }
 
-/* Error unless the quantities derived from the parameters are usable: J_e, J_p finite and > 0,
- * u0 finite. */
-static PlantStatus check_derived(Plant *plant, const char *where, const HeliParams *p) {
+/* OK when the quantities derived from the parameters are usable: J_e, J_p finite and > 0, u0
+ * finite; else `refusal`, after a message. */
+static PlantStatus check_derived(Plant *plant, const char *where, const HeliParams *p, PlantStatus refusal) {
     char buffer[160];
     const double J_e = heli_elevation_inertia(p), J_p = heli_pitch_inertia(p), u0 = heli_hover_voltage(p);
     const char *name = NULL, *from = NULL, *rule = "a finite number > 0";
@@ -256,10 +257,10 @@ static PlantStatus check_derived(Plant *plant, const char *where, const HeliPara
         name = "u0", from = "M_f, M_b, M_w, L_a, L_w, g, K_t", value = u0, rule = "finite";
     }
     if (!name) return PLANT_OK;
-    plant_log(plant, PLANT_ERROR, "logStatusError",
+    plant_log(plant, refusal, "logStatusError",
               "%s%s = %.17g (computed from %s) is refused: it must be %s.",
               where ? prefix(buffer, sizeof(buffer), where) : "The derived quantity ", name, value, from, rule);
-    return PLANT_ERROR;
+    return refusal;
 }
 
 static const char *interface_name(PlantInterface interface) {
@@ -283,16 +284,16 @@ static PlantStatus check_state(Plant *plant, const char *where, const PlantState
     for (unsigned vr = 0; vr <= HELI_MAX_VR; vr++) {
         const double *slot = parameter_slot((PlantState *)s, vr);
         const int input = input_index(vr);
-        if (slot && check_value(plant, where, vr, *slot) != PLANT_OK) return PLANT_ERROR;
-        if (input >= 0 && check_value(plant, where, vr, s->u[input]) != PLANT_OK) return PLANT_ERROR;
+        if (slot && check_value(plant, where, vr, *slot, PLANT_ERROR) != PLANT_OK) return PLANT_ERROR;
+        if (input >= 0 && check_value(plant, where, vr, s->u[input], PLANT_ERROR) != PLANT_OK) return PLANT_ERROR;
     }
-    if (check_value(plant, where, vr_model, (double)s->p.model) != PLANT_OK) return PLANT_ERROR;
+    if (check_value(plant, where, vr_model, (double)s->p.model, PLANT_ERROR) != PLANT_OK) return PLANT_ERROR;
     bad = heli_check_params(&s->p, &rule);
     if (bad) {
         plant_log(plant, PLANT_ERROR, "logStatusError", "%s: parameter %s is invalid: allowed is %s.", where, bad, rule);
         return PLANT_ERROR;
     }
-    if (check_derived(plant, where, &s->p) != PLANT_OK) return PLANT_ERROR;
+    if (check_derived(plant, where, &s->p, PLANT_ERROR) != PLANT_OK) return PLANT_ERROR;
     if (!isfinite(s->time) || !isfinite(s->start_time) || (s->stop_time_defined != 0 && s->stop_time_defined != 1) ||
         (s->stop_time_defined && !(isfinite(s->stop_time) && s->stop_time >= s->start_time))) {
         plant_log(plant, PLANT_ERROR, "logStatusError",
@@ -385,32 +386,44 @@ static PlantStatus fixed_parameter(Plant *plant, const char *name) {
                 name, mode_name(plant->s.mode));
 }
 
-PlantStatus plant_set_real(Plant *plant, unsigned vr, double value) {
+/* What setting vr = value would give, changing nothing: OK; Discard for a value outside its
+ * range or giving unusable derived quantities (FMI 3: "min/max violation"; the instance stays as
+ * it was); Error for a variable that cannot be set now or at all. */
+static PlantStatus check_set_real(Plant *plant, unsigned vr, double value) {
     PlantState *s = &plant->s;
-    double *slot = parameter_slot(s, vr);
-    const int input = input_index(vr);
     const char *name = heli_variable_name(vr);
-    if (input >= 0) {
-        if (check_value(plant, NULL, vr, value) != PLANT_OK) return PLANT_ERROR;
+    if (input_index(vr) >= 0) {
+        if (check_value(plant, NULL, vr, value, PLANT_DISCARD) != PLANT_OK) return PLANT_DISCARD;
         if (s->mode & MODE_TERMINATED) return fail(plant, "Input %s cannot be set in %s.", name, "Terminated");
-        s->u[input] = value;
-        if (s->mode == MODE_INIT) apply_initial_state(s);
         return PLANT_OK;
     }
-    if (slot) {
+    if (parameter_slot(s, vr)) {
         PlantState candidate;
         if (!(s->mode & (MODE_INSTANTIATED | MODE_INIT))) return fixed_parameter(plant, name);
-        if (check_value(plant, NULL, vr, value) != PLANT_OK) return PLANT_ERROR;
+        if (check_value(plant, NULL, vr, value, PLANT_DISCARD) != PLANT_OK) return PLANT_DISCARD;
         candidate.p = s->p;
         *parameter_slot(&candidate, vr) = value;
-        if (check_derived(plant, NULL, &candidate.p) != PLANT_OK) return PLANT_ERROR;
-        *slot = value;
-        if (s->mode == MODE_INIT) apply_initial_state(s);
+        if (check_derived(plant, NULL, &candidate.p, PLANT_DISCARD) != PLANT_OK) return PLANT_DISCARD;
         return PLANT_OK;
     }
     if (name) return fail(plant, "Variable %s cannot be set: it is %s.", name, "computed by the FMU");
     plant_log(plant, PLANT_ERROR, "logStatusError", "Unknown value reference %u for a real variable.", vr);
     return PLANT_ERROR;
+}
+
+PlantStatus plant_set_reals(Plant *plant, const unsigned vr[], size_t n, const double value[]) {
+    PlantState *s = &plant->s;
+    for (size_t i = 0; i < n; i++) { /* all checked first: a refused call takes none of them */
+        const PlantStatus status = check_set_real(plant, vr[i], value[i]);
+        if (status != PLANT_OK) return status;
+    }
+    for (size_t i = 0; i < n; i++) {
+        const int input = input_index(vr[i]);
+        if (input >= 0) s->u[input] = value[i];
+        else *parameter_slot(s, vr[i]) = value[i];
+    }
+    if (n && s->mode == MODE_INIT) apply_initial_state(s);
+    return PLANT_OK;
 }
 
 PlantStatus plant_get_integer(Plant *plant, unsigned vr, int *value) {
@@ -422,19 +435,17 @@ PlantStatus plant_get_integer(Plant *plant, unsigned vr, int *value) {
     return PLANT_ERROR;
 }
 
-PlantStatus plant_set_integer(Plant *plant, unsigned vr, int value) {
-    if (vr != vr_model) {
-        plant_log(plant, PLANT_ERROR, "logStatusError",
-                  "Unknown value reference %u for an integer variable.", vr);
-        return PLANT_ERROR;
+PlantStatus plant_set_integers(Plant *plant, const unsigned vr[], size_t n, const int value[]) {
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] != vr_model) {
+            plant_log(plant, PLANT_ERROR, "logStatusError", "Unknown value reference %u for an integer variable.",
+                      vr[i]);
+            return PLANT_ERROR;
+        }
+        if (!(plant->s.mode & (MODE_INSTANTIATED | MODE_INIT))) return fixed_parameter(plant, "model");
+        if (check_value(plant, NULL, vr_model, (double)value[i], PLANT_DISCARD) != PLANT_OK) return PLANT_DISCARD;
     }
-    if (!(plant->s.mode & (MODE_INSTANTIATED | MODE_INIT))) return fixed_parameter(plant, "model");
-    if (value != HELI_LINEAR && value != HELI_NONLINEAR) {
-        plant_log(plant, PLANT_ERROR, "logStatusError",
-                  "Parameter model = %d is refused: allowed is 0 (linear) or 1 (nonlinear).", value);
-        return PLANT_ERROR;
-    }
-    plant->s.p.model = value;
+    for (size_t i = 0; i < n; i++) plant->s.p.model = value[i];
     return PLANT_OK;
 }
 

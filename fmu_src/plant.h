@@ -99,9 +99,11 @@ PlantStatus plant_enter_initialization(Plant *plant);
 PlantStatus plant_exit_initialization(Plant *plant);
 
 PlantStatus plant_get_real(Plant *plant, unsigned vr, double *value);
-PlantStatus plant_set_real(Plant *plant, unsigned vr, double value);
+/* Sets n variables, or none: each value is checked first (Discard for one outside its range,
+ * Error for a variable that cannot be set now), then all are taken. */
+PlantStatus plant_set_reals(Plant *plant, const unsigned vr[], size_t n, const double value[]);
 PlantStatus plant_get_integer(Plant *plant, unsigned vr, int *value);
-PlantStatus plant_set_integer(Plant *plant, unsigned vr, int value);
+PlantStatus plant_set_integers(Plant *plant, const unsigned vr[], size_t n, const int value[]);
 
 /* Co-simulation: advance from t to t + h with the inputs held (zero-order hold). */
 PlantStatus plant_do_step(Plant *plant, const char *function, double t, double h);

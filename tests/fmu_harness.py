@@ -110,5 +110,6 @@ class Harness:
         return OK
 
     def errors(self) -> list[str]:
-        return [m for s, _, m in self.messages if s >= ERROR]
+        """The messages of refused calls: Discard (a value out of range, a step too long) and Error."""
+        return [m for s, _, m in self.messages if s >= DISCARD]
 

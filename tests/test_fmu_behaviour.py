@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from .fmu_harness import ERROR, OK
+from .fmu_harness import DISCARD, ERROR, OK
 
 STATES = ["elevation", "pitch", "travel", "elevation_rate", "pitch_rate", "travel_rate"]
 HOVER = {"V_f": 4.5, "V_b": 4.1, "w_d": 0.1}
@@ -27,10 +27,10 @@ def trajectory(h, steps: int = 300, t0: float = 0.0, dt: float = 0.01) -> np.nda
 
 @pytest.mark.parametrize("name,value", [("V_f", math.nan), ("V_b", math.inf), ("w_d", -math.inf),
                                         ("w_p", math.nan), ("w_t", math.nan)])
-def test_non_finite_input_is_an_error_naming_it(open_plant, version: int, name: str, value: float) -> None:
+def test_non_finite_input_is_refused_naming_it(open_plant, version: int, name: str, value: float) -> None:
     h = open_plant(version)
     h.initialize()
-    assert h.status_of(lambda: h.set({name: value})) == ERROR
+    assert h.status_of(lambda: h.set({name: value})) == DISCARD
     assert any(name in m for m in h.errors()), h.messages
     assert h.get([name])[0] == 0.0  # the bad value was not taken
 
@@ -39,16 +39,16 @@ def test_non_finite_input_is_an_error_naming_it(open_plant, version: int, name: 
                                         ("L_h", -0.2), ("L_w", 0.0), ("K_t", 0.0), ("V_max", 0.0),
                                         ("V_max", -24.0), ("tau_m", -0.01), ("b_e", -1.0),
                                         ("step_size", 0.0), ("g", math.nan), ("eps0", math.inf)])
-def test_invalid_parameter_is_an_error_naming_it(open_plant, version: int, name: str, value: float) -> None:
+def test_invalid_parameter_is_refused_naming_it(open_plant, version: int, name: str, value: float) -> None:
     h = open_plant(version)
-    assert h.status_of(lambda: h.set({name: value})) == ERROR
+    assert h.status_of(lambda: h.set({name: value})) == DISCARD
     assert any(name in m for m in h.errors()), h.messages
 
 
 @pytest.mark.parametrize("model", [2, -1, 7])
-def test_unknown_model_is_an_error(open_plant, version: int, model: int) -> None:
+def test_unknown_model_is_refused(open_plant, version: int, model: int) -> None:
     h = open_plant(version)
-    assert h.status_of(lambda: h.set({"model": model})) == ERROR
+    assert h.status_of(lambda: h.set({"model": model})) == DISCARD
     assert any("model" in m for m in h.errors())
 
 

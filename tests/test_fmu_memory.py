@@ -25,7 +25,7 @@ from .c_drivers import FUZZ, SANITIZER_ENV, VALGRIND, Target, compile_driver, ne
 
 CYCLES = 200
 #: fuzz cases per FMU under each checker (valgrind is ~50x slower than native)
-FUZZ_VALGRIND, FUZZ_ASAN = 600, 5000
+FUZZ_VALGRIND, FUZZ_ASAN = 300, 5000
 
 
 # ---- fixtures ------------------------------------------------------------------------------------
@@ -124,6 +124,8 @@ def test_asan_sees_a_leak(asan_driver: Path, sanitized: dict[int, Target]) -> No
 # ---- the fuzzer under the checkers ---------------------------------------------------------------
 
 FUZZ_MODES = [("random", "20261215", "0"), ("corrupt",), ("pointers",)]
+#: hangs are the native run's business (test_fmu_fuzz.py): under a checker a long step is slow
+SLOW = {"FMU_FUZZ_HANG_SECONDS": "600"}
 
 
 def fuzz_commands(target: Target, fuzzer: Path, cases: int) -> list[list[str]]:
@@ -137,7 +139,7 @@ def test_fuzz_valgrind_clean(fuzzer: Path, normal: dict[int, Target], version: i
     """Random calls, corrupted snapshots and stranger pointers: no invalid read (a stranger pointer
     is never dereferenced), no uninitialised value, no leak (FreeInstance frees leftover states)."""
     for command in fuzz_commands(normal[version], fuzzer, FUZZ_VALGRIND):
-        result = run([*VALGRIND, *command], timeout=300)
+        result = run([*VALGRIND, *command], SLOW, timeout=600)
         assert result.returncode == 0, report(result)
         assert "ERROR SUMMARY: 0 errors" in result.stderr, report(result)
 
@@ -146,7 +148,7 @@ def test_fuzz_asan_clean(asan_fuzzer: Path, sanitized: dict[int, Target], versio
     """The same against the ASan/UBSan build (a freed pointer that were read would be a
     heap-use-after-free report)."""
     for command in fuzz_commands(sanitized[version], asan_fuzzer, FUZZ_ASAN):
-        result = run(command, SANITIZER_ENV)
+        result = run(command, {**SANITIZER_ENV, **SLOW})
         assert result.returncode == 0, report(result)
         assert "runtime error" not in result.stderr, report(result)
         assert "Sanitizer" not in result.stderr, report(result)

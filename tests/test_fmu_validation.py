@@ -2,7 +2,10 @@
 the snapshot payloads and pointers, in test_fmu_fuzz.py): the ranges of the variable table are one
 fact in the table, the model descriptions, the generated header and the binary; steps that would
 never end, that overflow or that do not move the time are refused without effect; values out of
-range and derived quantities that are not finite are refused with a message naming them."""
+range and derived quantities that are not finite are refused with a message naming them.
+
+A value outside its range is refused with Discard (FMI 3 names "min/max violation" as its use:
+the call did nothing, the simulation may go on), illegal calls and arguments with Error."""
 
 from __future__ import annotations
 
@@ -72,7 +75,7 @@ def test_the_binary_takes_the_bounds_and_refuses_beyond(open_plant, version: int
         if row.causality == "input":
             h.initialize()
         assert h.status_of(lambda h=h, b=bound: h.set({row.name: b})) == OK, h.messages
-        assert h.status_of(lambda h=h, b=beyond: h.set({row.name: b})) == ERROR
+        assert h.status_of(lambda h=h, b=beyond: h.set({row.name: b})) == DISCARD
         message = h.errors()[-1]
         assert row.name in message, message
         if row.type == "real" and row.name != "tau_m":
@@ -93,7 +96,7 @@ def test_a_step_needing_too_many_substeps_is_discarded_without_effect(open_plant
     for step in (1e10, 1e17, 1e3 * (1 + 1e-6)):  # 1e13, 1e20 and just over 1e6 substeps of 1 ms
         assert h.status_of(lambda s=step: h.do_step(0.01, s)) == DISCARD
         assert h.get(["time", *STATES]) == before
-    message = [m for s, _, m in h.messages if s == DISCARD][-1]
+    message = h.errors()[-1]
     assert "step_size = 0.001" in message and f"limit of {MAX_SUBSTEPS}" in message, message
     assert "larger step_size" in message and "at most 1000 s" in message, message
     h.do_step(0.01, 100.0)  # 1e5 substeps: taken
@@ -102,7 +105,7 @@ def test_a_step_needing_too_many_substeps_is_discarded_without_effect(open_plant
 
 def test_the_smallest_step_size_with_a_long_step_is_discarded(open_plant, version: int) -> None:
     h = open_plant(version)
-    assert h.status_of(lambda: h.set({"step_size": 1e-9})) == ERROR
+    assert h.status_of(lambda: h.set({"step_size": 1e-9})) == DISCARD
     assert "step_size" in h.errors()[-1] and "[1e-06, 1]" in h.errors()[-1]
     h.initialize({"step_size": 1e-6})
     assert h.status_of(lambda: h.do_step(0.0, 0.01)) == OK  # 1e4 substeps
@@ -136,7 +139,7 @@ def test_a_linear_step_beyond_the_matrix_exponential_is_discarded(open_plant, ve
     h.do_step(0.0, 0.01)
     before = h.get(["time", *STATES])
     assert h.status_of(lambda: h.do_step(0.01, 1.7976931348623157e308)) == DISCARD
-    assert "too long for the linear model" in [m for s, _, m in h.messages if s == DISCARD][-1]
+    assert "too long for the linear model" in h.errors()[-1]
     assert h.get(["time", *STATES]) == before
 
 
@@ -167,7 +170,7 @@ def test_a_step_that_does_not_advance_the_time_is_refused(open_plant, version: i
 def test_a_parameter_out_of_range_is_refused_naming_value_and_range(open_plant, version: int, name: str,
                                                                     value: float, allowed: str) -> None:
     h = open_plant(version)
-    assert h.status_of(lambda: h.set({name: value})) == ERROR
+    assert h.status_of(lambda: h.set({name: value})) == DISCARD
     message = h.errors()[-1]
     assert name in message and allowed in message, message
     h.initialize()
@@ -178,7 +181,7 @@ def test_a_parameter_out_of_range_is_refused_naming_value_and_range(open_plant, 
 def test_a_huge_input_is_refused_in_step_mode(open_plant, version: int, name: str) -> None:
     h = open_plant(version)
     h.initialize({name: 1.0})
-    assert h.status_of(lambda: h.set({name: 1e308})) == ERROR
+    assert h.status_of(lambda: h.set({name: 1e308})) == DISCARD
     assert f"Input {name} = 1e+308 is refused" in h.errors()[-1] and "[-10000, 10000]" in h.errors()[-1]
     assert h.get([name]) == [1.0]
 
@@ -194,7 +197,7 @@ def test_model_exchange_discards_a_non_finite_derivative(open_plant, version: in
     h.fmu.setContinuousStates(x, 8)
     get = h.fmu.getDerivatives if version == 2 else h.fmu.getContinuousStateDerivatives
     assert h.status_of(lambda: get(dx, 8)) == DISCARD
-    assert "derivative" in [m for s, _, m in h.messages if s == DISCARD][-1]
+    assert "derivative" in h.errors()[-1]
     assert h.status_of(lambda: h.get(["elevation_accel"])) == DISCARD
     h.fmu.setContinuousStates((ctypes.c_double * 8)(), 8)
     get(dx, 8)

@@ -24,7 +24,7 @@
  *     did not freeze it (unchanged bits although h times the derivative is not negligible);
  *   - a snapshot pointer this instance did not hand out is refused; a corrupted field outside its
  *     range is refused on deserialisation;
- *   - no call takes more than 10 s.
+ *   - no call takes more than 10 s (FMU_FUZZ_HANG_SECONDS under the memory checkers).
  * corrupt: the regression cases of corrupted snapshot payloads (issue 10 item 5), each through
  *   deserialisation and through setFMUstate of a patched snapshot.
  * pointers: freed, foreign and random snapshot pointers (item 7), fmi2Instantiate with an unknown
@@ -49,7 +49,7 @@
 #include "variables.h"
 
 enum { MAX_SNAPS = 6, MAX_FREED = 16 };
-static const double HANG_SECONDS = 10.0;
+static double hang_seconds = 10.0; /* FMU_FUZZ_HANG_SECONDS overrides it (valgrind is ~50x slower) */
 
 /* ---- failures and the log --------------------------------------------------------------------- */
 
@@ -212,7 +212,7 @@ static void judge(Case *k, const char *call, int status, const PlantState *befor
     char detail[1200];
     k->calls++;
     if (took > k->slowest) k->slowest = took;
-    if (took > HANG_SECONDS) {
+    if (took > hang_seconds) {
         snprintf(detail, sizeof(detail), "%s took %.1f s", call, took);
         fail("hang", detail);
     }
@@ -334,9 +334,17 @@ static void op_set_real(Case *k, Rng *r) {
     int status;
     clear(k->log);
     started = seconds();
-    status = set_real(&k->in, vr, value);
+    if (below(r, 4)) {
+        status = set_real(&k->in, vr, value);
+    } else { /* an input in range first, then vr: a refusal takes neither */
+        const fmi2ValueReference r2[2] = {vr_w_d, vr};
+        const fmi3ValueReference r3[2] = {vr_w_d, vr};
+        const double v[2] = {0.5 * uniform(r), value};
+        status = CALL(&k->in, SetReal(k->in.c, r2, 2, v), SetFloat64(k->in.c, r3, 2, v, 2));
+    }
     judge(k, "SetReal", status, &before, started, name);
     if (status == S_OK && !in_range(vr, value)) fail("OK for a value outside the range", name);
+    if (status == S_DISCARD && in_range(vr, value)) fail("Discard for a value in range", name);
 }
 
 static void op_get_reals(Case *k) {
@@ -833,6 +841,7 @@ int main(int argc, char **argv) {
     memset(&api, 0, sizeof(api));
     memset(&log, 0, sizeof(log));
     log.verbose = getenv("FMU_FUZZ_VERBOSE") != NULL;
+    if (getenv("FMU_FUZZ_HANG_SECONDS")) hang_seconds = atof(getenv("FMU_FUZZ_HANG_SECONDS"));
     if (argc < 5 || (strcmp(argv[1], "fmi2") != 0 && strcmp(argv[1], "fmi3") != 0) ||
         (strcmp(mode, "random") == 0 && argc != 8)) {
         fprintf(stderr, "usage: %s fmi2|fmi3 <shared library> <token> random <seed> <first case> <cases>\n"

@@ -10,9 +10,10 @@
  * reset and run again (bitwise equal), and every error path of the brief: NaN input, M_f = -1,
  * tau_m = -1, model = 7, doStep before initialisation, a fixed parameter set after
  * initialisation, garbage bytes to deserialise, doStep on a Model Exchange instance, a wrong
- * token. Each call must return exactly the expected status (Error for the bad ones, OK for the
- * rest), each error must be logged (naming the variable where there is one) and no OK call may
- * log an error. Any deviation is printed and the exit status is 1.
+ * token. Each call must return exactly the expected status (Discard for a value out of range,
+ * Error for the other bad ones, OK for the rest), each refusal must be logged (naming the
+ * variable where there is one) and no OK call may log a refusal. Any deviation is printed and the
+ * exit status is 1.
  *
  * With the extra argument `leak` it deliberately loses one instance and its FMU state at the end:
  * the negative control that shows the leak checkers really look.
@@ -45,11 +46,11 @@ static void fail(int line, const char *format, const char *a, const char *b) {
     }
 }
 
-/* ---- log: counts error messages, keeps the last one ------------------------------------------ */
+/* ---- log: counts refusal messages (Discard, Error), keeps the last one ---------------------- */
 
 typedef struct {
-    int expecting_error; /* an error message is wanted now */
-    int errors;          /* error messages since the last clear */
+    int expecting_error; /* a refusal's message is wanted now */
+    int errors;          /* refusal messages since the last clear */
     char last[1024];
     int verbose;
 } Log;
@@ -57,7 +58,7 @@ typedef struct {
 static void on_message(void *environment, int status, const char *message) {
     Log *log = (Log *)environment;
     if (log->verbose) fprintf(stderr, "[status %d] %s\n", status, message ? message : "(null)");
-    if (status < S_ERROR) return;
+    if (status < S_DISCARD) return;
     log->errors++;
     snprintf(log->last, sizeof(log->last), "%s", message ? message : "");
     if (!log->expecting_error) fail(__LINE__, "unexpected error message: %s%s", log->last, "");
@@ -82,17 +83,22 @@ static void expect_ok(int status, const char *call, int line) {
     if (status != S_OK) fail(line, "%s returned status %s, expected OK", call, status == S_ERROR ? "Error" : "other");
 }
 
-/* Error status, at least one error message, and the message names `word` (when not NULL). */
-static void expect_error(int status, const char *call, const char *word, int line) {
-    if (status != S_ERROR) fail(line, "%s returned %s, expected Error", call, status == S_OK ? "OK" : "another status");
+/* The status `wanted` (Error, or Discard for a value out of range), at least one message of a
+ * refusal, and the message names `word` (when not NULL). */
+static void expect_refusal(int status, int wanted, const char *call, const char *word, int line) {
+    if (status != wanted) {
+        fail(line, "%s returned %s, expected another refusal", call, status == S_OK ? "OK" : "another status");
+    }
     if (current_log->errors == 0) fail(line, "%s gave no error message%s", call, "");
     else if (word && !strstr(current_log->last, word)) fail(line, "the message does not name %s: %s", word, current_log->last);
     current_log->expecting_error = 0;
 }
 
 #define OK(call) expect_ok((call), #call, __LINE__)
-#define ERR(call, word) (current_log->expecting_error = 1, current_log->errors = 0, \
-                         expect_error((call), #call, (word), __LINE__))
+#define REFUSED(call, wanted, word) (current_log->expecting_error = 1, current_log->errors = 0, \
+                                    expect_refusal((call), (wanted), #call, (word), __LINE__))
+#define ERR(call, word) REFUSED(call, S_ERROR, word)
+#define DISCARDED(call, word) REFUSED(call, S_DISCARD, word)
 
 static int same_bits(const double *a, const double *b, size_t n) { return memcmp(a, b, n * sizeof(double)) == 0; }
 
@@ -192,8 +198,8 @@ static void co_simulation_cycle(const Api *api, Log *log, int cycle) {
     }
 
     /* error paths in Step Mode */
-    ERR(set_real(&in, vr_V_f, NAN), "V_f");
-    ERR(set_real(&in, vr_V_b, INFINITY), "V_b");
+    DISCARDED(set_real(&in, vr_V_f, NAN), "V_f");
+    DISCARDED(set_real(&in, vr_V_b, INFINITY), "V_b");
     ERR(set_real(&in, vr_M_f, HELI_START_M_f), "M_f");
     ERR(set_int(&in, vr_model, 0), "model");
     ERR(step(&in, t + 1.0, 1e-3), "currentCommunicationPoint");
@@ -210,10 +216,10 @@ static void co_simulation_cycle(const Api *api, Log *log, int cycle) {
 
     /* bad parameters and out-of-order calls before initialisation */
     OK(reset(&in));
-    ERR(set_real(&in, vr_M_f, -1.0), "M_f");
-    ERR(set_real(&in, vr_tau_m, -1.0), "tau_m");
-    ERR(set_real(&in, vr_L_a, NAN), "L_a");
-    ERR(set_int(&in, vr_model, 7), "model");
+    DISCARDED(set_real(&in, vr_M_f, -1.0), "M_f");
+    DISCARDED(set_real(&in, vr_tau_m, -1.0), "tau_m");
+    DISCARDED(set_real(&in, vr_L_a, NAN), "L_a");
+    DISCARDED(set_int(&in, vr_model, 7), "model");
     ERR(step(&in, 0.0, 1e-3), "DoStep");
     ERR(exit_init(&in), "ExitInitializationMode");
     OK(setup(&in, 0.0));
