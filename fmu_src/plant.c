@@ -468,9 +468,10 @@ PlantStatus plant_do_step(Plant *plant, const char *function, double t, double h
     const double tolerance = 1e-9 * (fabs(t) > 1.0 ? fabs(t) : 1.0);
     const double end = t + h;
     double next[HELI_NX];
-    if (!(isfinite(h) && h > 0.0)) {
+    if (!(isfinite(h) && h >= PLANT_SMALLEST_STEP)) {
         plant_log(plant, PLANT_ERROR, "logStatusError",
-                  "%s: communicationStepSize = %g must be a finite number > 0.", function, h);
+                  "%s: communicationStepSize = %g must be a finite number > 0 and at least %g s (smaller steps "
+                  "underflow the integration's weights).", function, h, PLANT_SMALLEST_STEP);
         return PLANT_ERROR;
     }
     if (!isfinite(t) || fabs(t - s->time) > tolerance) {

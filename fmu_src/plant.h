@@ -57,6 +57,10 @@ typedef struct {
  * refused with Discard and a message saying to raise step_size or to take shorter steps. */
 #define PLANT_MAX_SUBSTEPS 1000000
 
+/* A communication step below this (s) is refused: RK4's weights h/2, h/6 would underflow (the
+ * subnormal step 5e-324 has h/6 == 0) and an OK step would leave the state unchanged. */
+#define PLANT_SMALLEST_STEP 1e-300
+
 /* A time constant tau_m > 0 below this (s) is refused: the lag's rate 1/tau_m would be beyond
  * any integration step (tau_m = 0 switches the lag off). */
 #define PLANT_TAU_M_SMALLEST 1e-6

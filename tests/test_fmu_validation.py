@@ -146,8 +146,8 @@ def test_a_linear_step_beyond_the_matrix_exponential_is_discarded(open_plant, ve
 # ---- item 3: time that does not move -------------------------------------------------------------
 
 @pytest.mark.parametrize("start,t,step",
-                         [(1e20, 1e20, 1000.0), (-5.0, -5.0, 5e-324), (1.0, 1.0 - 5e-10, 1e-10)],
-                         ids=["t+h==t", "subnormal step", "end before the FMU's time"])
+                         [(1e20, 1e20, 1000.0), (-5.0, -5.0, 1e-300), (1.0, 1.0 - 5e-10, 1e-10)],
+                         ids=["t+h==t", "tiny step", "end before the FMU's time"])
 def test_a_step_that_does_not_advance_the_time_is_refused(open_plant, version: int, start: float, t: float,
                                                           step: float) -> None:
     h = open_plant(version)
@@ -159,6 +159,20 @@ def test_a_step_that_does_not_advance_the_time_is_refused(open_plant, version: i
     assert h.get(["time", *STATES]) == before
     h.do_step(start, 1e5 if start == 1e20 else 0.01)  # a step that moves it is taken (ulp(1e20) = 16384)
     assert h.get(["time"])[0] > start
+
+
+def test_a_subnormal_step_is_refused(open_plant, version: int) -> None:
+    """Found by the fuzzer: doStep(0, 5e-324) moved the time but left the state unchanged with OK
+    (RK4's h/6 underflows to 0), even where h times the derivative is far from negligible. (The
+    issue's FMI 3 doStep(-5, 5e-324), where t + h == t, is refused by the same rule.)"""
+    h = open_plant(version)
+    h.initialize({"eps_dot0": 1.0})
+    for step in (5e-324, 1e-310, 9e-301):
+        assert h.status_of(lambda s=step: h.do_step(0.0, s)) == ERROR
+        assert "at least 1e-300 s" in h.errors()[-1], h.messages
+    assert h.get(["time", "elevation"]) == [0.0, 0.0]
+    h.do_step(0.0, 1e-300)
+    assert h.get(["time", "elevation"]) == [1e-300, 1e-300]
 
 
 # ---- item 4: values out of range and derived quantities ----------------------------------------
