@@ -113,37 +113,18 @@ static void log_stop_event(void *context, double t, int axis, const HeliStopEven
               e->stop < 0 ? "lower" : "upper", kinds[e->kind], e->rate_before, e->rate_after);
 }
 
-static int apply_stops(Plant *plant, double tol) {
+/* The stops' discrete changes at time t on x and contact (the instance's or a step's copies). */
+static int apply_stops(Plant *plant, double t, int contact[HELI_NAXES], double x[HELI_NX], double tol) {
     HeliStopEvent events[HELI_NAXES];
-    PlantState *s = &plant->s;
-    const int changed = heli_apply_stops(&s->p, s->contact, s->x, s->u, tol, events);
+    const int changed = heli_apply_stops(&plant->s.p, contact, x, plant->s.u, tol, events);
     for (int a = 0; a < HELI_NAXES; a++) {
-        if (events[a].kind != HELI_NO_EVENT) log_stop_event(plant, s->time, a, &events[a]);
+        if (events[a].kind != HELI_NO_EVENT) log_stop_event(plant, t, a, &events[a]);
     }
     return changed;
 }
 
-/* The initial angles must lie within the stops; an axis starting on a stop rests there if pushed in. */
-static PlantStatus check_initial_contact(Plant *plant) {
-    PlantState *s = &plant->s;
-    const struct { const char *name, *stop; double value, bound; int below; } checks[] = {
-        {"eps0", "eps_min", s->x[0], s->p.eps_min, 1}, {"eps0", "eps_max", s->x[0], s->p.eps_max, 0},
-        {"rho0", "rho_min", s->x[1], s->p.rho_min, 1}, {"rho0", "rho_max", s->x[1], s->p.rho_max, 0},
-    };
-    if (s->p.model == HELI_LINEAR) return PLANT_OK;
-    for (size_t i = 0; i < sizeof(checks) / sizeof(checks[0]); i++) {
-        const double past = checks[i].below ? checks[i].bound - checks[i].value : checks[i].value - checks[i].bound;
-        if (past > 0.0) {
-            plant_log(plant, PLANT_ERROR, "logStatusError",
-                      "Parameter %s = %.17g is past the %s stop %s = %.17g: the angle must start within "
-                      "the stops.", checks[i].name, checks[i].value, checks[i].below ? "lower" : "upper",
-                      checks[i].stop, checks[i].bound);
-            return PLANT_ERROR;
-        }
-    }
-    apply_stops(plant, 0.0);
-    return PLANT_OK;
-}
+static PlantStatus check_state(Plant *plant, const char *where, const PlantState *s);
+static PlantStatus check_relations(Plant *plant, const char *where, const PlantState *s);
 
 Plant *plant_new(const char *instance_name, PlantInterface interface, PlantLogFunction *log,
                  void *environment, int debug_logging) {
@@ -155,10 +136,19 @@ Plant *plant_new(const char *instance_name, PlantInterface interface, PlantLogFu
     plant->environment = environment;
     plant->debug_logging = debug_logging;
     set_defaults(&plant->s);
+    if (check_state(plant, "Instantiate (the default values)", &plant->s) != PLANT_OK) {
+        free(plant);
+        return NULL;
+    }
     return plant;
 }
 
-void plant_free(Plant *plant) { free(plant); }
+void plant_free(Plant *plant) {
+    if (!plant) return;
+    for (size_t i = 0; i < plant->n_snapshots; i++) free(plant->snapshots[i]);
+    free(plant->snapshots);
+    free(plant);
+}
 
 void plant_reset(Plant *plant) { set_defaults(&plant->s); }
 
@@ -184,15 +174,13 @@ PlantStatus plant_enter_initialization(Plant *plant) {
 }
 
 PlantStatus plant_exit_initialization(Plant *plant) {
-    const char *rule = NULL;
-    const char *bad = heli_check_params(&plant->s.p, &rule);
     PlantState *s = &plant->s;
-    if (bad) return fail(plant, "Parameter %s is invalid: allowed is %s.", bad, rule);
-    if (!(isfinite(s->step_size) && s->step_size > 0.0)) {
-        return fail(plant, "Parameter %s is invalid: allowed is %s.", "step_size", "a finite number > 0");
+    if (check_state(plant, "ExitInitializationMode", s) != PLANT_OK ||
+        check_relations(plant, "ExitInitializationMode", s) != PLANT_OK) {
+        return PLANT_ERROR;
     }
     apply_initial_state(s);
-    if (check_initial_contact(plant) != PLANT_OK) return PLANT_ERROR;
+    apply_stops(plant, s->time, s->contact, s->x, 0.0);  /* an axis starting on a stop rests there if pushed in */
     heli_linear_system(&s->p, s->F, s->G);
     s->cached_h = 0.0;
     s->mode = plant->interface == PLANT_CO_SIMULATION ? MODE_STEP : MODE_EVENT;
@@ -243,9 +231,214 @@ static int input_index(unsigned vr) {
     }
 }
 
-PlantStatus plant_get_real(Plant *plant, unsigned vr, double *value) {
-    PlantState *s = &plant->s;
-    const double *slot = parameter_slot(s, vr);
+/* ---- validation: the one path for every value that enters an instance ---------------------- */
+/* Set values (setReal/setFloat64, setInteger/setInt32 in every mode), the defaults at
+ * instantiation, the state at the end of initialisation, and restored or deserialised snapshots
+ * all go through check_value / check_derived / check_state. The ranges are the table's min/max
+ * (variables.toml, generated into variables.h and both model descriptions). */
+
+static int all_finite(const double *v, int n) {
+    for (int i = 0; i < n; i++) {
+        if (!isfinite(v[i])) return 0;
+    }
+    return 1;
+}
+
+/* "where: the state's " or "" in front of a message about a value. */
+static const char *prefix(char *buffer, size_t size, const char *where) {
+    if (!where) return "";
+    snprintf(buffer, size, "%s: the state's ", where);
+    return buffer;
+}
+
+/* OK when `value` may be variable vr: finite and in the table's range; tau_m also 0 or at least
+ * PLANT_TAU_M_SMALLEST. Else `refusal`, after a message of that status. `where` is NULL for a
+ * set value, else the function checking a state. */
+static PlantStatus check_value(Plant *plant, const char *where, unsigned vr, double value, PlantStatus refusal) {
+    double lo = -HUGE_VAL, hi = HUGE_VAL;
+    char buffer[160];
+    const int ranged = heli_variable_range(vr, &lo, &hi);
+    const char *name, *kind;
+    if (isfinite(value) && value >= lo && value <= hi &&
+        !(vr == vr_tau_m && value > 0.0 && value < PLANT_TAU_M_SMALLEST)) {
+        return PLANT_OK;
+    }
+    name = heli_variable_name(vr);
+    kind = input_index(vr) >= 0 ? (where ? "input" : "Input") : (where ? "parameter" : "Parameter");
+    if (vr == vr_model) {
+        plant_log(plant, refusal, "logStatusError", "%s%s model = %.17g is refused: allowed is 0 (linear) or "
+                  "1 (nonlinear).", prefix(buffer, sizeof(buffer), where), kind, value);
+    } else if (vr == vr_tau_m) {
+        plant_log(plant, refusal, "logStatusError",
+                  "%s%s %s = %.17g is refused: allowed is 0 (no motor lag) or a number in [%g, %g].",
+                  prefix(buffer, sizeof(buffer), where), kind, name, value, PLANT_TAU_M_SMALLEST, hi);
+    } else if (ranged) {
+        plant_log(plant, refusal, "logStatusError",
+                  "%s%s %s = %.17g is refused: allowed is a finite number in [%g, %g].",
+                  prefix(buffer, sizeof(buffer), where), kind, name, value, lo, hi);
+    } else {
+        plant_log(plant, refusal, "logStatusError", "%s%s %s = %.17g is refused: it must be finite.",
+                  prefix(buffer, sizeof(buffer), where), kind, name, value);
+    }
+    return refusal;
+}
+
+/* OK when the quantities derived from the parameters are usable: J_e, J_p finite and > 0, u0
+ * finite; else `refusal`, after a message. */
+static PlantStatus check_derived(Plant *plant, const char *where, const HeliParams *p, PlantStatus refusal) {
+    char buffer[160];
+    const double J_e = heli_elevation_inertia(p), J_p = heli_pitch_inertia(p), u0 = heli_hover_voltage(p);
+    const char *name = NULL, *from = NULL, *rule = "a finite number > 0";
+    double value = 0.0;
+    if (!(isfinite(J_e) && J_e > 0.0)) {
+        name = "J_e", from = "M_f, M_b, L_a, M_w, L_w", value = J_e;
+    } else if (!(isfinite(J_p) && J_p > 0.0)) {
+        name = "J_p", from = "M_f, M_b, L_h", value = J_p;
+    } else if (!isfinite(u0)) {
+        name = "u0", from = "M_f, M_b, M_w, L_a, L_w, g, K_t", value = u0, rule = "finite";
+    }
+    if (!name) return PLANT_OK;
+    plant_log(plant, refusal, "logStatusError",
+              "%s%s = %.17g (computed from %s) is refused: it must be %s.",
+              where ? prefix(buffer, sizeof(buffer), where) : "The derived quantity ", name, value, from, rule);
+    return refusal;
+}
+
+/* The rules between parameters, which a single set value cannot be held to (the importer may set
+ * them in any order): checked at the end of initialisation and in a state after it. The stops in
+ * order, the initial angles within them (nonlinear model), then heli_check_params. */
+static PlantStatus check_relations(Plant *plant, const char *where, const PlantState *s) {
+    char buffer[160];
+    const struct { const char *name, *lower, *upper; double value, lo, hi; int order; } rules[] = {
+        {"eps_min", "eps_min", "eps_max", s->p.eps_min, -HUGE_VAL, s->p.eps_max, 1},
+        {"rho_min", "rho_min", "rho_max", s->p.rho_min, -HUGE_VAL, s->p.rho_max, 1},
+        {"eps0", "eps_min", "eps_max", s->x0[0], s->p.eps_min, s->p.eps_max, 0},
+        {"rho0", "rho_min", "rho_max", s->x0[1], s->p.rho_min, s->p.rho_max, 0},
+    };
+    const char *rule = NULL, *bad;
+    for (size_t i = 0; i < sizeof(rules) / sizeof(rules[0]); i++) {
+        const double v = rules[i].value;
+        if (rules[i].order && !(v < rules[i].hi)) {
+            plant_log(plant, PLANT_ERROR, "logStatusError",
+                      "%sparameter %s = %.17g is refused: allowed is a number below %s = %.17g.",
+                      prefix(buffer, sizeof(buffer), where), rules[i].name, v, rules[i].upper,
+                      rules[i].hi);
+            return PLANT_ERROR;
+        }
+        if (!rules[i].order && s->p.model != HELI_LINEAR && !(v >= rules[i].lo && v <= rules[i].hi)) {
+            plant_log(plant, PLANT_ERROR, "logStatusError",
+                      "%sparameter %s = %.17g is refused: allowed is a number in [%s, %s] = [%.17g, %.17g] "
+                      "(the angle must start within the stops).", prefix(buffer, sizeof(buffer), where),
+                      rules[i].name, v, rules[i].lower, rules[i].upper, rules[i].lo, rules[i].hi);
+            return PLANT_ERROR;
+        }
+    }
+    bad = heli_check_params(&s->p, &rule);
+    if (bad) { /* a backstop: the ranges and the rules above refuse first */
+        double value = NAN;
+        for (unsigned vr = 0; vr <= HELI_MAX_VR; vr++) {
+            const double *slot = parameter_slot((PlantState *)s, vr);
+            if (slot && heli_variable_name(vr) && strcmp(heli_variable_name(vr), bad) == 0) value = *slot;
+        }
+        plant_log(plant, PLANT_ERROR, "logStatusError", "%sparameter %s = %.17g is refused: allowed is %s.",
+                  prefix(buffer, sizeof(buffer), where), bad, value, rule);
+        return PLANT_ERROR;
+    }
+    return PLANT_OK;
+}
+
+/* The contact states: each HELI_FREE or on a stop of its axis; on a stop only for the nonlinear
+ * model, after initialisation, and on a stop that exists (within the "no stop" bounds). */
+static PlantStatus check_contact(Plant *plant, const char *where, const PlantState *s) {
+    for (int a = 0; a < HELI_NAXES; a++) {
+        const int c = s->contact[a];
+        const double stop = a == 0 ? (c < 0 ? s->p.eps_min : s->p.eps_max) : (c < 0 ? s->p.rho_min : s->p.rho_max);
+        if (c == HELI_FREE) continue;
+        if ((c != HELI_ON_LOWER && c != HELI_ON_UPPER) || s->p.model == HELI_LINEAR ||
+            (s->mode & (MODE_INSTANTIATED | MODE_INIT)) || !(fabs(stop) < HELI_NO_STOP)) {
+            plant_log(plant, PLANT_ERROR, "logStatusError",
+                      "%s: the state's %s contact state %d is refused: allowed is %d (free), or %d / %d (on the "
+                      "lower / upper stop) for the nonlinear model after initialisation, on a stop within "
+                      "+-%g rad.", where, axis_name(a), c, HELI_FREE, HELI_ON_LOWER, HELI_ON_UPPER, HELI_NO_STOP);
+            return PLANT_ERROR;
+        }
+    }
+    return PLANT_OK;
+}
+
+static const char *interface_name(PlantInterface interface) {
+    return interface == PLANT_CO_SIMULATION ? "Co-Simulation" : "Model Exchange";
+}
+
+/* The whole state: mode (a whitelist, by interface), every input and parameter, the derived
+ * quantities, the times and the continuous state. The cached matrices are not trusted: callers
+ * recompute them (refresh_derived). */
+static PlantStatus check_state(Plant *plant, const char *where, const PlantState *s) {
+    const unsigned mode = (unsigned)s->mode;
+    const unsigned allowed = MODE_INSTANTIATED | MODE_INIT | MODE_TERMINATED | MODE_ERROR |
+                             (plant->interface == PLANT_CO_SIMULATION ? MODE_STEP : MODE_EVENT | MODE_CONTINUOUS);
+    if (!(mode & allowed) || (mode & (mode - 1u))) {
+        plant_log(plant, PLANT_ERROR, "logStatusError",
+                  "%s: the state's mode %u is not a mode of a %s instance.", where, mode,
+                  interface_name(plant->interface));
+        return PLANT_ERROR;
+    }
+    for (unsigned vr = 0; vr <= HELI_MAX_VR; vr++) {
+        const double *slot = parameter_slot((PlantState *)s, vr);
+        const int input = input_index(vr);
+        if (slot && check_value(plant, where, vr, *slot, PLANT_ERROR) != PLANT_OK) return PLANT_ERROR;
+        if (input >= 0 && check_value(plant, where, vr, s->u[input], PLANT_ERROR) != PLANT_OK) return PLANT_ERROR;
+    }
+    if (check_value(plant, where, vr_model, (double)s->p.model, PLANT_ERROR) != PLANT_OK) return PLANT_ERROR;
+    if (!(mode & (MODE_INSTANTIATED | MODE_INIT)) && check_relations(plant, where, s) != PLANT_OK) {
+        return PLANT_ERROR;
+    }
+    if (check_contact(plant, where, s) != PLANT_OK) return PLANT_ERROR;
+    if (check_derived(plant, where, &s->p, PLANT_ERROR) != PLANT_OK) return PLANT_ERROR;
+    if (!isfinite(s->time) || !isfinite(s->start_time) || (s->stop_time_defined != 0 && s->stop_time_defined != 1) ||
+        (s->stop_time_defined && !(isfinite(s->stop_time) && s->stop_time >= s->start_time))) {
+        plant_log(plant, PLANT_ERROR, "logStatusError",
+                  "%s: the state's times are invalid (time %.17g, start %.17g, stop %.17g, stop defined %d): "
+                  "allowed are finite times with stop >= start.", where, s->time, s->start_time, s->stop_time,
+                  s->stop_time_defined);
+        return PLANT_ERROR;
+    }
+    if (!all_finite(s->x, HELI_NX)) {
+        plant_log(plant, PLANT_ERROR, "logStatusError", "%s: the state's continuous states must be finite.", where);
+        return PLANT_ERROR;
+    }
+    return PLANT_OK;
+}
+
+/* The linear model's matrices from the (validated) parameters; the step cache emptied. */
+static void refresh_derived(PlantState *s) {
+    heli_linear_system(&s->p, s->F, s->G);
+    s->cached_h = 0.0;
+}
+
+/* Discard for Model Exchange (the importer may retry with a smaller step), else Error. */
+static PlantStatus numerical_failure(const Plant *plant) {
+    return plant->interface == PLANT_MODEL_EXCHANGE ? PLANT_DISCARD : PLANT_ERROR;
+}
+
+/* OK when the n values computed at the current state are finite, else numerical_failure after a
+ * message naming the first non-finite one (what, index). */
+static PlantStatus non_finite(Plant *plant, const char *function, const char *what, const double *v, int n) {
+    for (int i = 0; i < n; i++) {
+        if (!isfinite(v[i])) {
+            plant_log(plant, numerical_failure(plant), "logStatusWarning",
+                      "%s: the %s %d is %g at t = %.17g (the state is too large); a smaller integration step may "
+                      "avoid it.", function, what, i, v[i], plant->s.time);
+            return numerical_failure(plant);
+        }
+    }
+    return PLANT_OK;
+}
+
+/* ---- variables -------------------------------------------------------------------------- */
+
+static PlantStatus compute_real(const PlantState *s, unsigned vr, double *value) {
+    const double *slot = parameter_slot((PlantState *)s, vr);
     const int input = input_index(vr);
     double dx[HELI_NX], T_f, T_b;
     if (slot) {
@@ -292,57 +485,68 @@ PlantStatus plant_get_real(Plant *plant, unsigned vr, double *value) {
         case vr_u0: *value = heli_hover_voltage(&s->p); return PLANT_OK;
         default: break;
     }
-    plant_log(plant, PLANT_ERROR, "logStatusError", "Unknown value reference %u for a real variable.", vr);
     return PLANT_ERROR;
 }
 
-/* What a real parameter may be; NULL when any finite value is allowed. */
-static const char *parameter_rule(unsigned vr, double value) {
-    switch (vr) {
-        case vr_K_t: case vr_M_f: case vr_M_b: case vr_M_w: case vr_L_a: case vr_L_h:
-        case vr_L_w: case vr_V_max: case vr_step_size:
-            return value > 0.0 ? NULL : "a finite number > 0";
-        case vr_g: case vr_tau_m: case vr_b_e: case vr_b_p: case vr_b_t:
-            return value >= 0.0 ? NULL : "a finite number >= 0";
-        default:
-            return NULL;
+PlantStatus plant_get_real(Plant *plant, unsigned vr, double *value) {
+    double v = 0.0;
+    if (compute_real(&plant->s, vr, &v) != PLANT_OK) {
+        plant_log(plant, PLANT_ERROR, "logStatusError", "Unknown value reference %u for a real variable.", vr);
+        return PLANT_ERROR;
     }
+    if (!isfinite(v)) { /* only a computed quantity of a huge (but finite) state can get here */
+        plant_log(plant, numerical_failure(plant), "logStatusError",
+                  "%s = %g is not finite at the current state (t = %.17g).", heli_variable_name(vr), v,
+                  plant->s.time);
+        return numerical_failure(plant);
+    }
+    *value = v;
+    return PLANT_OK;
 }
 
-PlantStatus plant_set_real(Plant *plant, unsigned vr, double value) {
+static PlantStatus fixed_parameter(Plant *plant, const char *name) {
+    return fail(plant, "Parameter %s is fixed: it can only be set before the end of initialization, not in %s.",
+                name, mode_name(plant->s.mode));
+}
+
+/* What setting vr = value would give, changing nothing: OK; Discard for a value outside its
+ * range or giving unusable derived quantities (FMI 3: "min/max violation"; the instance stays as
+ * it was); Error for a variable that cannot be set now or at all. */
+static PlantStatus check_set_real(Plant *plant, unsigned vr, double value) {
     PlantState *s = &plant->s;
-    double *slot = parameter_slot(s, vr);
-    const int input = input_index(vr);
     const char *name = heli_variable_name(vr);
-    if (input >= 0) {
-        if (!isfinite(value)) {
-            plant_log(plant, PLANT_ERROR, "logStatusError",
-                      "Input %s = %g rejected: it must be a finite number.", name, value);
-            return PLANT_ERROR;
-        }
+    if (input_index(vr) >= 0) {
+        if (check_value(plant, NULL, vr, value, PLANT_DISCARD) != PLANT_OK) return PLANT_DISCARD;
         if (s->mode & MODE_TERMINATED) return fail(plant, "Input %s cannot be set in %s.", name, "Terminated");
-        s->u[input] = value;
-        if (s->mode == MODE_INIT) apply_initial_state(s);
         return PLANT_OK;
     }
-    if (slot) {
-        const char *rule = isfinite(value) ? parameter_rule(vr, value) : "a finite number";
-        if (!(s->mode & (MODE_INSTANTIATED | MODE_INIT))) {
-            return fail(plant, "Parameter %s is fixed: it can only be set before the end of "
-                        "initialization, not in %s.", name, mode_name(s->mode));
-        }
-        if (rule) {
-            plant_log(plant, PLANT_ERROR, "logStatusError",
-                      "Parameter %s = %g rejected: allowed is %s.", name, value, rule);
-            return PLANT_ERROR;
-        }
-        *slot = value;
-        if (s->mode == MODE_INIT) apply_initial_state(s);
+    if (parameter_slot(s, vr)) {
+        PlantState candidate;
+        if (!(s->mode & (MODE_INSTANTIATED | MODE_INIT))) return fixed_parameter(plant, name);
+        if (check_value(plant, NULL, vr, value, PLANT_DISCARD) != PLANT_OK) return PLANT_DISCARD;
+        candidate.p = s->p;
+        *parameter_slot(&candidate, vr) = value;
+        if (check_derived(plant, NULL, &candidate.p, PLANT_DISCARD) != PLANT_OK) return PLANT_DISCARD;
         return PLANT_OK;
     }
     if (name) return fail(plant, "Variable %s cannot be set: it is %s.", name, "computed by the FMU");
     plant_log(plant, PLANT_ERROR, "logStatusError", "Unknown value reference %u for a real variable.", vr);
     return PLANT_ERROR;
+}
+
+PlantStatus plant_set_reals(Plant *plant, const unsigned vr[], size_t n, const double value[]) {
+    PlantState *s = &plant->s;
+    for (size_t i = 0; i < n; i++) { /* all checked first: a refused call takes none of them */
+        const PlantStatus status = check_set_real(plant, vr[i], value[i]);
+        if (status != PLANT_OK) return status;
+    }
+    for (size_t i = 0; i < n; i++) {
+        const int input = input_index(vr[i]);
+        if (input >= 0) s->u[input] = value[i];
+        else *parameter_slot(s, vr[i]) = value[i];
+    }
+    if (n && s->mode == MODE_INIT) apply_initial_state(s);
+    return PLANT_OK;
 }
 
 PlantStatus plant_get_integer(Plant *plant, unsigned vr, int *value) {
@@ -354,40 +558,47 @@ PlantStatus plant_get_integer(Plant *plant, unsigned vr, int *value) {
     return PLANT_ERROR;
 }
 
-PlantStatus plant_set_integer(Plant *plant, unsigned vr, int value) {
-    if (vr != vr_model) {
-        plant_log(plant, PLANT_ERROR, "logStatusError",
-                  "Unknown value reference %u for an integer variable.", vr);
-        return PLANT_ERROR;
+PlantStatus plant_set_integers(Plant *plant, const unsigned vr[], size_t n, const int value[]) {
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] != vr_model) {
+            plant_log(plant, PLANT_ERROR, "logStatusError", "Unknown value reference %u for an integer variable.",
+                      vr[i]);
+            return PLANT_ERROR;
+        }
+        if (!(plant->s.mode & (MODE_INSTANTIATED | MODE_INIT))) return fixed_parameter(plant, "model");
+        if (check_value(plant, NULL, vr_model, (double)value[i], PLANT_DISCARD) != PLANT_OK) return PLANT_DISCARD;
     }
-    if (!(plant->s.mode & (MODE_INSTANTIATED | MODE_INIT))) {
-        return fail(plant, "Parameter %s is fixed: it can only be set before the end of "
-                    "initialization, not in %s.", "model", mode_name(plant->s.mode));
-    }
-    if (value != HELI_LINEAR && value != HELI_NONLINEAR) {
-        plant_log(plant, PLANT_ERROR, "logStatusError",
-                  "Parameter model = %d rejected: allowed is 0 (linear) or 1 (nonlinear).", value);
-        return PLANT_ERROR;
-    }
-    plant->s.p.model = value;
+    for (size_t i = 0; i < n; i++) plant->s.p.model = value[i];
     return PLANT_OK;
 }
 
 /* ---- co-simulation ---------------------------------------------------------------------- */
 
-static int all_finite(const double *v, int n) {
-    for (int i = 0; i < n; i++) {
-        if (!isfinite(v[i])) return 0;
+/* Whether the scaling and squaring of expm([F G; 0 0] h) stays in normal doubles: h times the
+ * largest entry (times the size) well below the double range. Beyond, the scaled matrix would
+ * underflow and the "exact" step return the state unchanged. */
+static int linear_step_representable(const PlantState *s, double h) {
+    double largest = 0.0;
+    for (int i = 0; i < HELI_NX; i++) {
+        for (int j = 0; j < HELI_NX; j++) largest = fmax(largest, fabs(s->F[i][j]));
+        for (int j = 0; j < HELI_NZ; j++) largest = fmax(largest, fabs(s->G[i][j]));
     }
-    return 1;
+    return largest * h * (HELI_NX + HELI_NZ) < 1e300;
 }
 
 PlantStatus plant_do_step(Plant *plant, const char *function, double t, double h) {
     PlantState *s = &plant->s;
     const double tolerance = 1e-9 * (fabs(t) > 1.0 ? fabs(t) : 1.0);
-    if (!(isfinite(h) && h > 0.0)) {
+    double end = t + h;
+    double next[HELI_NX];  /* the step works on copies of x and the contact states, committed only */
+    int contact[HELI_NAXES];  /* when the step succeeds with a finite state */
+    plant->returned_early = 0;
+    memcpy(next, s->x, sizeof(next));
+    memcpy(contact, s->contact, sizeof(contact));
+    if (!(isfinite(h) && h >= PLANT_SMALLEST_STEP)) {
         plant_log(plant, PLANT_ERROR, "logStatusError",
-                  "%s: communicationStepSize = %g must be a finite number > 0.", function, h);
+                  "%s: communicationStepSize = %g must be a finite number > 0 and at least %g s (smaller steps "
+                  "underflow the integration's weights).", function, h, PLANT_SMALLEST_STEP);
         return PLANT_ERROR;
     }
     if (!isfinite(t) || fabs(t - s->time) > tolerance) {
@@ -396,15 +607,33 @@ PlantStatus plant_do_step(Plant *plant, const char *function, double t, double h
                   function, t, s->time);
         return PLANT_ERROR;
     }
-    plant->returned_early = 0;
-    if (s->stop_time_defined && t + h > s->stop_time + tolerance) {
+    if (!isfinite(end)) {
         plant_log(plant, PLANT_ERROR, "logStatusError",
-                  "%s: the step to %.17g goes past the stop time %.17g.", function, t + h, s->stop_time);
+                  "%s: the step from %.17g by communicationStepSize = %.17g ends at %g, which is not a "
+                  "representable time.", function, t, h, end);
+        return PLANT_ERROR;
+    }
+    if (!(end > t && end > s->time)) { /* also when t is a little behind the FMU's time */
+        plant_log(plant, PLANT_ERROR, "logStatusError",
+                  "%s: communicationStepSize = %.17g does not advance the time %.17g (t + h == t in double "
+                  "precision, or t + h is not past the FMU's time %.17g).", function, h, t, s->time);
+        return PLANT_ERROR;
+    }
+    if (s->stop_time_defined && end > s->stop_time + tolerance) {
+        plant_log(plant, PLANT_ERROR, "logStatusError",
+                  "%s: the step to %.17g goes past the stop time %.17g.", function, end, s->stop_time);
         return PLANT_ERROR;
     }
     if (s->p.model == HELI_LINEAR) {
-        double z[HELI_NZ], next[HELI_NX];
+        double z[HELI_NZ];
         if (s->cached_h != h) {
+            if (!linear_step_representable(s, h)) {
+                plant_log(plant, PLANT_DISCARD, "logStatusWarning",
+                          "%s: communicationStepSize = %.17g s is too long for the linear model's matrix "
+                          "exponential (h times the largest rate overflows its scaling): take shorter steps. The "
+                          "step was not taken.", function, h);
+                return PLANT_DISCARD;
+            }
             heli_linear_discretise(s->F, s->G, h, s->Phi, s->Gam);
             s->cached_h = h;
         }
@@ -415,42 +644,55 @@ PlantStatus plant_do_step(Plant *plant, const char *function, double t, double h
             for (int j = 0; j < HELI_NZ; j++) sum += s->Gam[i][j] * z[j];
             next[i] = sum;
         }
-        memcpy(s->x, next, sizeof(next));
     } else {
-        /* the fewest equal substeps no longer than step_size */
+        /* the fewest equal substeps no longer than step_size, at most PLANT_MAX_SUBSTEPS */
         const double ratio = h / s->step_size;
         const double steps = ceil(ratio - 1e-9 * ratio);
-        const long n = steps < 1.0 ? 1 : (long)steps;
-        const double dt = h / (double)n;
-        double done = dt;
-        apply_stops(plant, 0.0);  /* new inputs may lift an axis off its stop */
+        long n;
+        double dt, smallest, largest, done;
+        if (!(steps <= (double)PLANT_MAX_SUBSTEPS)) {
+            heli_variable_range(vr_step_size, &smallest, &largest);
+            plant_log(plant, PLANT_DISCARD, "logStatusWarning",
+                      "%s: communicationStepSize = %.17g s would need %.6g RK4 substeps of at most step_size = "
+                      "%g s, more than the limit of %d per step: set a larger step_size (parameter, at most %g s), "
+                      "or take communication steps of at most %.17g s. The step was not taken.",
+                      function, h, steps, s->step_size, PLANT_MAX_SUBSTEPS, largest, s->step_size * PLANT_MAX_SUBSTEPS);
+            return PLANT_DISCARD;
+        }
+        n = steps < 1.0 ? 1 : (long)steps;
+        dt = h / (double)n;
+        done = dt;
+        apply_stops(plant, t, contact, next, 0.0);  /* new inputs may lift an axis off its stop */
         for (long k = 0; k < n; k++) {
-            const int events = heli_rk4_step_events(&s->p, s->contact, s->x, s->u, t + (double)k * dt, dt,
+            const int events = heli_rk4_step_events(&s->p, contact, next, s->u, t + (double)k * dt, dt,
                                                     log_stop_event, plant,
                                                     plant->early_return_allowed ? &done : NULL);
-            if (events < 0) {
-                s->mode = MODE_ERROR;
-                plant_log(plant, PLANT_ERROR, "logStatusError",
-                          "%s: more than %d stop events within %.17g s after t = %.17g.", function,
-                          HELI_MAX_EVENTS_PER_STEP, dt, t + (double)k * dt);
-                return PLANT_ERROR;
+            if (events < 0) { /* chattering on a stop: refused like a too long step, without effect */
+                plant_log(plant, PLANT_DISCARD, "logStatusWarning",
+                          "%s: more than %d stop events within %.17g s after t = %.17g: set a smaller restitution "
+                          "or take shorter steps. The step was not taken.", function, HELI_MAX_EVENTS_PER_STEP, dt,
+                          t + (double)k * dt);
+                return PLANT_DISCARD;
             }
             if (events > 0 && plant->early_return_allowed && (done < dt || k + 1 < n)) {
                 /* FMI 3 early return: the step ends at the event */
-                s->time = t + (double)k * dt + done;
+                end = t + (double)k * dt + done;
                 plant->returned_early = 1;
-                return PLANT_OK;
+                break;
             }
         }
     }
-    if (!all_finite(s->x, HELI_NX)) {
+    if (!all_finite(next, HELI_NX)) {
+        plant->returned_early = 0;
         s->mode = MODE_ERROR;
         plant_log(plant, PLANT_ERROR, "logStatusError",
-                  "%s: the state is no longer finite at t = %.17g (the simulation diverged).",
-                  function, t + h);
+                  "%s: the state is no longer finite at t = %.17g (the simulation diverged); the FMU keeps the "
+                  "last finite state, at t = %.17g.", function, end, s->time);
         return PLANT_ERROR;
     }
-    s->time = t + h;
+    memcpy(s->x, next, sizeof(next));
+    memcpy(s->contact, contact, sizeof(contact));
+    s->time = end;
     return PLANT_OK;
 }
 
@@ -489,28 +731,48 @@ PlantStatus plant_get_states(Plant *plant, double x[], size_t n) {
 }
 
 PlantStatus plant_get_derivatives(Plant *plant, double dx[], size_t n) {
+    double d[HELI_NX];
     if (check_count(plant, "GetDerivatives", n) != PLANT_OK) return PLANT_ERROR;
-    heli_derivatives(&plant->s.p, plant->s.contact, plant->s.x, plant->s.u, dx);
+    heli_derivatives(&plant->s.p, plant->s.contact, plant->s.x, plant->s.u, d);
+    if (non_finite(plant, "GetDerivatives", "the derivative of state", d, HELI_NX) != PLANT_OK) {
+        return numerical_failure(plant);
+    }
+    memcpy(dx, d, sizeof(d));
     return PLANT_OK;
 }
 
 PlantStatus plant_get_event_indicators(Plant *plant, double z[], size_t n) {
+    double e[HELI_NEVENTS];
     if (n != HELI_NEVENTS) {
         plant_log(plant, PLANT_ERROR, "logStatusError", "GetEventIndicators: expected %d event indicators, "
                   "got %zu.", HELI_NEVENTS, n);
         return PLANT_ERROR;
     }
-    heli_event_indicators(&plant->s.p, plant->s.contact, plant->s.x, plant->s.u, z);
+    heli_event_indicators(&plant->s.p, plant->s.contact, plant->s.x, plant->s.u, e);
+    if (non_finite(plant, "GetEventIndicators", "event indicator", e, HELI_NEVENTS) != PLANT_OK) {
+        return numerical_failure(plant);
+    }
+    memcpy(z, e, sizeof(e));
     return PLANT_OK;
 }
 
 PlantStatus plant_update_discrete_states(Plant *plant, int *states_changed) {
-    double before[HELI_NX];
-    memcpy(before, plant->s.x, sizeof(before));
+    PlantState *s = &plant->s;
+    double x[HELI_NX];
+    int contact[HELI_NAXES];
+    memcpy(x, s->x, sizeof(x));
+    memcpy(contact, s->contact, sizeof(contact));
     /* an impact that leaves the axis resting may be followed at once by a lift-off: iterate */
-    for (int i = 0; i < 4 && apply_stops(plant, CONTACT_TOLERANCE) > 0; i++) {
+    for (int i = 0; i < 4 && apply_stops(plant, s->time, contact, x, CONTACT_TOLERANCE) > 0; i++) {
     }
-    *states_changed = memcmp(before, plant->s.x, sizeof(before)) != 0;
+    if (!all_finite(x, HELI_NX)) {
+        plant_log(plant, PLANT_ERROR, "logStatusError", "UpdateDiscreteStates: the stops' reset of the state at "
+                  "t = %.17g is not finite; the state was not changed.", s->time);
+        return PLANT_ERROR;
+    }
+    *states_changed = memcmp(x, s->x, sizeof(x)) != 0;
+    memcpy(s->x, x, sizeof(x));
+    memcpy(s->contact, contact, sizeof(contact));
     return PLANT_OK;
 }
 
@@ -520,28 +782,117 @@ PlantStatus plant_get_nominals(Plant *plant, double nominals[], size_t n) {
     return PLANT_OK;
 }
 
-/* ---- snapshots -------------------------------------------------------------------------- */
+/* ---- snapshots: a registry of the ones handed out --------------------------------------- */
 
 static const unsigned char MAGIC[8] = {'H', 'E', 'L', 'I', '3', 'D', 'O', 'F'};
 enum { HEADER = 16 };
 
-size_t plant_serialized_size(void) { return HEADER + sizeof(PlantState); }
+static size_t serialized_size(void) { return HEADER + sizeof(PlantState); }
 
-void plant_serialize(const PlantState *state, unsigned char *buffer) {
-    const unsigned int size = (unsigned int)sizeof(PlantState);
-    memcpy(buffer, MAGIC, sizeof(MAGIC));
-    memcpy(buffer + 8, HELI_TOKEN_HASH, 4);
-    memcpy(buffer + 12, &size, sizeof(size));
-    memcpy(buffer + HEADER, state, sizeof(PlantState));
+/* The index of a snapshot in the registry, or n_snapshots when it is not there. Compares the
+ * pointer only: an unknown one is never read. */
+static size_t find_snapshot(const Plant *plant, const void *snapshot) {
+    size_t i = 0;
+    while (i < plant->n_snapshots && (const void *)plant->snapshots[i] != snapshot) i++;
+    return i;
 }
 
-PlantStatus plant_deserialize(Plant *plant, const char *function, const unsigned char *buffer, size_t size,
-                              PlantState *state) {
+/* The registered snapshot `snapshot` is, or NULL after an error message. */
+static PlantState *known_snapshot(Plant *plant, const char *function, const void *snapshot) {
+    const size_t i = find_snapshot(plant, snapshot);
+    if (i < plant->n_snapshots) return plant->snapshots[i];
+    plant_log(plant, PLANT_ERROR, "logStatusError",
+              "%s: %p is not an FMU state of this instance (freed, from another instance or never handed "
+              "out); it was not used.", function, snapshot);
+    return NULL;
+}
+
+static PlantState *new_snapshot(Plant *plant, const char *function) {
+    PlantState *snapshot;
+    if (plant->n_snapshots == plant->snapshot_capacity) {
+        const size_t capacity = plant->snapshot_capacity ? 2 * plant->snapshot_capacity : 4;
+        PlantState **grown = (PlantState **)realloc(plant->snapshots, capacity * sizeof(*grown));
+        if (!grown) {
+            plant_log(plant, PLANT_ERROR, "logStatusError", "%s: out of memory.", function);
+            return NULL;
+        }
+        plant->snapshots = grown;
+        plant->snapshot_capacity = capacity;
+    }
+    snapshot = (PlantState *)calloc(1, sizeof(PlantState));
+    if (!snapshot) {
+        plant_log(plant, PLANT_ERROR, "logStatusError", "%s: out of memory.", function);
+        return NULL;
+    }
+    plant->snapshots[plant->n_snapshots++] = snapshot;
+    return snapshot;
+}
+
+/* The snapshot *snapshot names (when not NULL) or a new one; NULL after an error message. */
+static PlantState *target_snapshot(Plant *plant, const char *function, void **snapshot) {
+    PlantState *target = *snapshot ? known_snapshot(plant, function, *snapshot) : new_snapshot(plant, function);
+    if (target) *snapshot = target;
+    return target;
+}
+
+PlantStatus plant_snapshot_get(Plant *plant, const char *function, void **snapshot) {
+    PlantState *target = target_snapshot(plant, function, snapshot);
+    if (!target) return PLANT_ERROR;
+    memcpy(target, &plant->s, sizeof(PlantState));
+    return PLANT_OK;
+}
+
+PlantStatus plant_snapshot_set(Plant *plant, const char *function, const void *snapshot) {
+    const PlantState *source = known_snapshot(plant, function, snapshot);
+    if (!source || check_state(plant, function, source) != PLANT_OK) return PLANT_ERROR;
+    memcpy(&plant->s, source, sizeof(PlantState));
+    refresh_derived(&plant->s);
+    return PLANT_OK;
+}
+
+PlantStatus plant_snapshot_free(Plant *plant, const char *function, void **snapshot) {
+    size_t i;
+    if (!snapshot || !*snapshot) return PLANT_OK;
+    i = find_snapshot(plant, *snapshot);
+    if (!known_snapshot(plant, function, *snapshot)) return PLANT_ERROR;
+    free(plant->snapshots[i]);
+    plant->snapshots[i] = plant->snapshots[--plant->n_snapshots];
+    *snapshot = NULL;
+    return PLANT_OK;
+}
+
+PlantStatus plant_snapshot_size(Plant *plant, const char *function, const void *snapshot, size_t *size) {
+    if (!known_snapshot(plant, function, snapshot)) return PLANT_ERROR;
+    *size = serialized_size();
+    return PLANT_OK;
+}
+
+PlantStatus plant_snapshot_serialize(Plant *plant, const char *function, const void *snapshot,
+                                     unsigned char *buffer, size_t size) {
+    const unsigned int bytes = (unsigned int)sizeof(PlantState);
+    const PlantState *source = known_snapshot(plant, function, snapshot);
+    if (!source) return PLANT_ERROR;
+    if (size < serialized_size()) {
+        plant_log(plant, PLANT_ERROR, "logStatusError", "%s: buffer of %zu bytes is too small (%zu needed).",
+                  function, size, serialized_size());
+        return PLANT_ERROR;
+    }
+    memcpy(buffer, MAGIC, sizeof(MAGIC));
+    memcpy(buffer + 8, HELI_TOKEN_HASH, 4);
+    memcpy(buffer + 12, &bytes, sizeof(bytes));
+    memcpy(buffer + HEADER, source, sizeof(PlantState));
+    return PLANT_OK;
+}
+
+PlantStatus plant_snapshot_deserialize(Plant *plant, const char *function, const unsigned char *buffer,
+                                       size_t size, void **snapshot) {
     unsigned int stored = 0;
-    if (size != plant_serialized_size()) {
+    PlantState state, *target;
+    if (*snapshot && !known_snapshot(plant, function, *snapshot)) return PLANT_ERROR;
+    if (size != serialized_size()) {
         plant_log(plant, PLANT_ERROR, "logStatusError",
                   "%s: %zu bytes are not a state of this FMU (a state has %zu bytes).", function, size,
-                  plant_serialized_size());
+                  serialized_size());
         return PLANT_ERROR;
     }
     memcpy(&stored, buffer + 12, sizeof(stored));
@@ -552,6 +903,10 @@ PlantStatus plant_deserialize(Plant *plant, const char *function, const unsigned
                   "version of its model).", function);
         return PLANT_ERROR;
     }
-    memcpy(state, buffer + HEADER, sizeof(PlantState));
+    memcpy(&state, buffer + HEADER, sizeof(PlantState));
+    if (check_state(plant, function, &state) != PLANT_OK) return PLANT_ERROR;
+    target = target_snapshot(plant, function, snapshot);
+    if (!target) return PLANT_ERROR;
+    memcpy(target, &state, sizeof(PlantState));
     return PLANT_OK;
 }
