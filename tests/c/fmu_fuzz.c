@@ -161,7 +161,7 @@ typedef struct {
     unsigned char *buffer;       /* a valid serialised state */
     size_t size;
     Log *log;
-    long calls, refused, ok, steps;
+    long calls, refused, ok, steps, on_stop; /* on_stop: OK steps that end with an axis on a stop */
     double slowest;
 } Case;
 
@@ -296,6 +296,7 @@ static void op_step(Case *k, Rng *r) {
     if (status != S_OK) return;
     k->steps++;
     after = look(k);
+    if (after.contact[0] != HELI_FREE || after.contact[1] != HELI_FREE) k->on_stop++;
     if (after.time != t + h || !(after.time > before.time)) fail("an OK step did not move the time to t + h", NULL);
     check_finite("the state after an OK step", after.x, HELI_NX);
     if (known && memcmp(after.x, before.x, sizeof(after.x)) == 0) {
@@ -424,7 +425,7 @@ static void op_life_cycle(Case *k, Rng *r) {
 typedef struct {
     const char *name;
     size_t offset;
-    int kind; /* 0: a ranged variable (vr), 1: a finite double, 2: the mode, 3: an int 0/1 */
+    int kind; /* 0: a ranged variable (vr), 1: a finite double, 2: the mode, 3: an int 0/1, 4: a contact state */
     unsigned vr;
 } Field;
 
@@ -440,6 +441,10 @@ static const Field FIELDS[] = {
     {"eps0", offsetof(PlantState, x0), 0, vr_eps0}, {"step_size", offsetof(PlantState, step_size), 0, vr_step_size},
     {"mode", offsetof(PlantState, mode), 2, 0}, {"model", offsetof(PlantState, p.model), 3, 0},
     {"stop_time_defined", offsetof(PlantState, stop_time_defined), 3, 0},
+    PARAM(eps_min, vr_eps_min), PARAM(eps_max, vr_eps_max), PARAM(rho_min, vr_rho_min), PARAM(rho_max, vr_rho_max),
+    PARAM(restitution, vr_restitution), {"rho0", offsetof(PlantState, x0) + sizeof(double), 0, vr_rho0},
+    {"contact[0]", offsetof(PlantState, contact), 4, 0},
+    {"contact[1]", offsetof(PlantState, contact) + sizeof(int), 4, 0},
 };
 enum { N_FIELDS = sizeof(FIELDS) / sizeof(FIELDS[0]) };
 
@@ -455,6 +460,7 @@ static int patch(unsigned char *payload, const Field *f, int me, double value, i
         return f->kind == 0 ? !in_range(f->vr, value) : !isfinite(value);
     }
     memcpy(payload + f->offset, &integer, sizeof(integer));
+    if (f->kind == 4) return integer < HELI_ON_LOWER || integer > HELI_ON_UPPER; /* the contact states */
     return f->kind == 2 ? !mode_allowed(me, (unsigned)integer) : (integer != 0 && integer != 1);
 }
 
@@ -589,6 +595,23 @@ static void op_null(Case *k, Rng *r) {
     if (status != S_ERROR || none) fail("a NULL argument was not refused", call);
 }
 
+/* Random stops around the initial angles (0): each 0 to 1.5 rad away, sometimes exactly there (the
+ * elevation or pitch starts on its lower stop) or out of reach (1000 rad), and a random restitution, so steps run into them. */
+static void legal_stops(Case *k, Rng *r) {
+    static const unsigned lower[2] = {vr_eps_min, vr_rho_min}, upper[2] = {vr_eps_max, vr_rho_max};
+    for (int a = 0; a < 2; a++) {
+        for (int side = 0; side < 2; side++) {
+            const int kind = below(r, 8);
+            const double away = kind == 0 && !side ? 0.0 : kind == 1 ? 1000.0 : 1.5 * pow(uniform(r), 2.0);
+            clear(k->log);
+            if (set_real(&k->in, side ? upper[a] : lower[a], side ? away : -away) != S_OK) {
+                fail("a stop in range was refused", k->log->last);
+            }
+        }
+    }
+    if (set_real(&k->in, vr_restitution, 0.999 * uniform(r)) != S_OK) fail("a restitution in range was refused", k->log->last);
+}
+
 /* A legal start: set-up, parameters in range, initialisation (and continuous-time mode for ME). */
 static void legal_start(Case *k, Rng *r) {
     static const unsigned params[] = {vr_M_f, vr_M_b, vr_M_w, vr_K_t, vr_L_a, vr_tau_m, vr_b_e, vr_step_size, vr_V_f,
@@ -605,6 +628,7 @@ static void legal_start(Case *k, Rng *r) {
         if (set_real(&k->in, vr, v) != S_OK) fail("a value in range was refused", k->log->last);
     }
     if (set_int(&k->in, vr_model, below(r, 2)) != S_OK) fail("model 0/1 refused", k->log->last);
+    if (below(r, 2)) legal_stops(k, r);
     if (enter_init(&k->in) != S_OK) fail("EnterInitializationMode failed", k->log->last);
     if (!changes && (set_real(&k->in, vr_V_f, 4.0 + uniform(r)) != S_OK || set_real(&k->in, vr_V_b, 4.2) != S_OK)) {
         fail("a hover voltage was refused", k->log->last);
@@ -614,7 +638,7 @@ static void legal_start(Case *k, Rng *r) {
 }
 
 typedef struct {
-    long long calls, refused, ok, steps;
+    long long calls, refused, ok, steps, on_stop;
     double slowest;
 } Stats;
 
@@ -663,6 +687,7 @@ static void run_case(const Api *api, Log *log, uint64_t seed, long long index, S
     stats->refused += k.refused;
     stats->ok += k.ok;
     stats->steps += k.steps;
+    stats->on_stop += k.on_stop;
     if (k.slowest > stats->slowest) stats->slowest = k.slowest;
 }
 
@@ -855,11 +880,12 @@ int main(int argc, char **argv) {
     if (strcmp(mode, "random") == 0) {
         const uint64_t seed = strtoull(argv[5], NULL, 10);
         const long long first = atoll(argv[6]), n = atoll(argv[7]);
-        Stats stats = {0, 0, 0, 0, 0.0};
+        Stats stats = {0, 0, 0, 0, 0, 0.0};
         for (long long i = first; i < first + n; i++) run_case(&api, &log, seed, i, &stats);
-        printf("fmu_fuzz %s: %lld cases from %lld (seed %llu): %lld calls, %lld OK (%lld steps), %lld refused, "
-               "slowest call %.3f s, %d failure(s)\n", argv[1], n, first, (unsigned long long)seed, stats.calls,
-               stats.ok, stats.steps, stats.refused, stats.slowest, failures);
+        printf("fmu_fuzz %s: %lld cases from %lld (seed %llu): %lld calls, %lld OK (%lld steps, %lld on a "
+               "stop), %lld refused, slowest call %.3f s, %d failure(s)\n", argv[1], n, first,
+               (unsigned long long)seed, stats.calls, stats.ok, stats.steps, stats.on_stop, stats.refused,
+               stats.slowest, failures);
     } else if (strcmp(mode, "corrupt") == 0) {
         corrupt_mode(&api, &log);
     } else if (strcmp(mode, "pointers") == 0) {
