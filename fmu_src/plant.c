@@ -675,9 +675,11 @@ PlantStatus plant_do_step(Plant *plant, const char *function, double t, double h
                 return PLANT_DISCARD;
             }
             if (events > 0 && plant->early_return_allowed && (done < dt || k + 1 < n)) {
-                /* FMI 3 early return: the step ends at the event */
-                end = t + (double)k * dt + done;
-                plant->returned_early = 1;
+                /* FMI 3 early return: the step ends at the event. Its time counts from t, which may
+                 * lie up to the tolerance behind the FMU's time: it must still move the time on. */
+                const double at = fmax(t + (double)k * dt + done, nextafter(s->time, HUGE_VAL));
+                plant->returned_early = at < end;
+                end = fmin(at, end);
                 break;
             }
         }

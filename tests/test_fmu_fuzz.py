@@ -32,7 +32,7 @@ CASES = int(os.environ.get("HELI_FUZZ_CASES", "20000"))
 BATCH = 500
 #: s per batch of BATCH cases (natively a batch takes about 0.2 s)
 TIMEOUT = 60.0
-SUMMARY = re.compile(r"(\d+) calls, (\d+) OK \((\d+) steps, (\d+) on a stop\), (\d+) refused, "
+SUMMARY = re.compile(r"(\d+) calls, (\d+) OK \((\d+) steps, (\d+) on a stop, (\d+) early\), (\d+) refused, "
                      r"slowest call ([0-9.]+) s")
 
 
@@ -41,7 +41,7 @@ class Outcome:
     """What the batches of one FMU found, and the figures of the ones that ran through."""
 
     problems: list[str] = field(default_factory=list)
-    totals: list[int] = field(default_factory=lambda: [0, 0, 0, 0, 0])
+    totals: list[int] = field(default_factory=lambda: [0, 0, 0, 0, 0, 0])
     slowest: float = 0.0
 
 
@@ -59,9 +59,9 @@ def run_batch(command: list[str], timeout: float, outcome: Outcome) -> None:
         outcome.problems.append(f"deviation: {shown}\n{report(result)}")
     found = SUMMARY.search(result.stdout)
     if found:
-        for i in range(5):
+        for i in range(6):
             outcome.totals[i] += int(found.group(i + 1))
-        outcome.slowest = max(outcome.slowest, float(found.group(6)))
+        outcome.slowest = max(outcome.slowest, float(found.group(7)))
 
 
 @pytest.fixture(scope="module")
@@ -82,13 +82,14 @@ def test_random_call_sequences(fuzzer: Path, targets: dict[int, Target], version
         count = min(BATCH, CASES - first)
         command = targets[version].command(fuzzer, "random", str(SEED), str(first), str(count))
         run_batch(command, TIMEOUT, outcome)
-    calls, ok, steps, on_stop, refused = outcome.totals
+    calls, ok, steps, on_stop, early, refused = outcome.totals
     print(f"\nfmi{version}: {CASES} cases (seed {SEED}): {calls} calls, {ok} OK ({steps} OK steps, {on_stop} "
-          f"ending on a stop), "
+          f"ending on a stop, {early} early returns), "
           f"{refused} refused, slowest call {outcome.slowest:.3f} s, {len(outcome.problems)} problem(s)")
     assert not outcome.problems, "\n".join(outcome.problems[:5])
     assert calls >= 20 * CASES and steps >= CASES, "the cases did not get far: the fuzzer tests little"
     assert on_stop >= CASES // 100, "the steps hardly reach the stops: the fuzzer tests their events little"
+    assert version == 2 or early >= CASES // 1000, "FMI 3 steps hardly return early at a stop event"
 
 
 def test_corrupted_snapshot_payloads_are_refused(fuzzer: Path, targets: dict[int, Target],

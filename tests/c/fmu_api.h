@@ -116,7 +116,9 @@ typedef struct {
 
 static inline void *allocate(size_t n, size_t size) { return calloc(n, size); }
 
-static inline int instantiate(Instance *in, const Api *api, const char *name, int me, const char *token, void *log) {
+/* early: FMI 3 Co-Simulation with earlyReturnAllowed (ignored otherwise). */
+static inline int instantiate_early(Instance *in, const Api *api, const char *name, int me, const char *token,
+                                    void *log, int early) {
     memset(in, 0, sizeof(*in));
     in->api = api;
     in->me = me;
@@ -131,10 +133,14 @@ static inline int instantiate(Instance *in, const Api *api, const char *name, in
     } else if (me) {
         in->c = api->f3.InstantiateModelExchange(name, token, NULL, fmi3False, fmi3False, log, logger3);
     } else {
-        in->c = api->f3.InstantiateCoSimulation(name, token, NULL, fmi3False, fmi3False, fmi3False, fmi3False,
-                                                NULL, 0, log, logger3, NULL);
+        in->c = api->f3.InstantiateCoSimulation(name, token, NULL, fmi3False, fmi3False, fmi3False,
+                                                early ? fmi3True : fmi3False, NULL, 0, log, logger3, NULL);
     }
     return in->c != NULL;
+}
+
+static inline int instantiate(Instance *in, const Api *api, const char *name, int me, const char *token, void *log) {
+    return instantiate_early(in, api, name, me, token, log, 0);
 }
 
 static inline void free_instance(Instance *in) {

@@ -161,7 +161,8 @@ typedef struct {
     unsigned char *buffer;       /* a valid serialised state */
     size_t size;
     Log *log;
-    long calls, refused, ok, steps, on_stop; /* on_stop: OK steps that end with an axis on a stop */
+    long calls, refused, ok, steps;
+    long on_stop, early; /* OK steps ending with an axis on a stop, FMI 3 steps returning early */
     double slowest;
 } Case;
 
@@ -297,7 +298,17 @@ static void op_step(Case *k, Rng *r) {
     k->steps++;
     after = look(k);
     if (after.contact[0] != HELI_FREE || after.contact[1] != HELI_FREE) k->on_stop++;
-    if (after.time != t + h || !(after.time > before.time)) fail("an OK step did not move the time to t + h", NULL);
+    if (k->in.api->version == 3 && k->in.early) { /* FMI 3 early return: at a stop event inside the step */
+        if (after.time != k->in.last || !(after.time > before.time && after.time < t + h)) {
+            char detail[200];
+            snprintf(detail, sizeof(detail), "t = %.17g, h = %.17g, ended at %.17g, lastSuccessfulTime %.17g", t, h,
+                     after.time, k->in.last);
+            fail("an early return did not end at its lastSuccessfulTime inside the step", detail);
+        }
+        k->early++;
+    } else if (after.time != t + h || !(after.time > before.time)) {
+        fail("an OK step did not move the time to t + h", NULL);
+    }
     check_finite("the state after an OK step", after.x, HELI_NX);
     if (known && memcmp(after.x, before.x, sizeof(after.x)) == 0) {
         for (int i = 0; i < HELI_NX; i++) {
@@ -638,7 +649,7 @@ static void legal_start(Case *k, Rng *r) {
 }
 
 typedef struct {
-    long long calls, refused, ok, steps, on_stop;
+    long long calls, refused, ok, steps, on_stop, early;
     double slowest;
 } Stats;
 
@@ -653,7 +664,7 @@ static void run_case(const Api *api, Log *log, uint64_t seed, long long index, S
     k.log = log;
     snprintf(name, sizeof(name), "fuzz-%lld", index);
     clear(log);
-    if (!instantiate(&k.in, api, name, below(&r, 2), api->token, log)) {
+    if (!instantiate_early(&k.in, api, name, below(&r, 2), api->token, log, below(&r, 2))) {
         fail("instantiation failed", log->last);
         return;
     }
@@ -688,6 +699,7 @@ static void run_case(const Api *api, Log *log, uint64_t seed, long long index, S
     stats->ok += k.ok;
     stats->steps += k.steps;
     stats->on_stop += k.on_stop;
+    stats->early += k.early;
     if (k.slowest > stats->slowest) stats->slowest = k.slowest;
 }
 
@@ -880,12 +892,12 @@ int main(int argc, char **argv) {
     if (strcmp(mode, "random") == 0) {
         const uint64_t seed = strtoull(argv[5], NULL, 10);
         const long long first = atoll(argv[6]), n = atoll(argv[7]);
-        Stats stats = {0, 0, 0, 0, 0, 0.0};
+        Stats stats = {0, 0, 0, 0, 0, 0, 0.0};
         for (long long i = first; i < first + n; i++) run_case(&api, &log, seed, i, &stats);
         printf("fmu_fuzz %s: %lld cases from %lld (seed %llu): %lld calls, %lld OK (%lld steps, %lld on a "
-               "stop), %lld refused, slowest call %.3f s, %d failure(s)\n", argv[1], n, first,
-               (unsigned long long)seed, stats.calls, stats.ok, stats.steps, stats.on_stop, stats.refused,
-               stats.slowest, failures);
+               "stop, %lld early), %lld refused, slowest call %.3f s, %d failure(s)\n", argv[1], n, first,
+               (unsigned long long)seed, stats.calls, stats.ok, stats.steps, stats.on_stop, stats.early,
+               stats.refused, stats.slowest, failures);
     } else if (strcmp(mode, "corrupt") == 0) {
         corrupt_mode(&api, &log);
     } else if (strcmp(mode, "pointers") == 0) {
