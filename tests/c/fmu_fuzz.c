@@ -312,6 +312,9 @@ static void op_step(Case *k, Rng *r) {
     check_finite("the state after an OK step", after.x, HELI_NX);
     if (known && memcmp(after.x, before.x, sizeof(after.x)) == 0) {
         for (int i = 0; i < HELI_NX; i++) {
+            /* an angle resting on a stop is held there whatever its rate variable says (the
+             * elevation_accel etc. the rates are compared with are the FMU's, zero on the stop) */
+            if (i < HELI_NAXES && before.contact[i] != HELI_FREE) continue;
             if (fabs(h * dx[i]) > 1e-8 * fabs(before.x[i]) + 1e-300) {
                 char detail[200];
                 snprintf(detail, sizeof(detail), "state %d = %.17g, derivative %.17g, t = %.17g, h = %.17g", i,
