@@ -54,6 +54,18 @@ typedef struct {
     double Gam[HELI_NX][HELI_NZ];
 } PlantState;
 
+/* The most RK4 substeps one communication step may take (about 0.2 s of work): a longer step is
+ * refused with Discard and a message saying to raise step_size or to take shorter steps. */
+#define PLANT_MAX_SUBSTEPS 1000000
+
+/* A communication step below this (s) is refused: RK4's weights h/2, h/6 would underflow (the
+ * subnormal step 5e-324 has h/6 == 0) and an OK step would leave the state unchanged. */
+#define PLANT_SMALLEST_STEP 1e-300
+
+/* A time constant tau_m > 0 below this (s) is refused: the lag's rate 1/tau_m would be beyond
+ * any integration step (tau_m = 0 switches the lag off). */
+#define PLANT_TAU_M_SMALLEST 1e-6
+
 typedef struct {
     PlantState s;
     PlantInterface interface;
@@ -63,10 +75,16 @@ typedef struct {
     int debug_logging;
     int early_return_allowed;  /* FMI 3 Co-Simulation: doStep may end at a stop event */
     int returned_early;        /* the last doStep ended early, at s.time */
+    /* the snapshots (FMU states) this instance handed out and has not freed */
+    PlantState **snapshots;
+    size_t n_snapshots;
+    size_t snapshot_capacity;
 } Plant;
 
+/* NULL (after a message) when memory is short or the default values fail validation. */
 Plant *plant_new(const char *instance_name, PlantInterface interface, PlantLogFunction *log,
                  void *environment, int debug_logging);
+/* Frees the instance and every snapshot it handed out that was not freed. */
 void plant_free(Plant *plant);
 void plant_reset(Plant *plant);
 
@@ -91,9 +109,11 @@ PlantStatus plant_enter_initialization(Plant *plant);
 PlantStatus plant_exit_initialization(Plant *plant);
 
 PlantStatus plant_get_real(Plant *plant, unsigned vr, double *value);
-PlantStatus plant_set_real(Plant *plant, unsigned vr, double value);
+/* Sets n variables, or none: each value is checked first (Discard for one outside its range,
+ * Error for a variable that cannot be set now), then all are taken. */
+PlantStatus plant_set_reals(Plant *plant, const unsigned vr[], size_t n, const double value[]);
 PlantStatus plant_get_integer(Plant *plant, unsigned vr, int *value);
-PlantStatus plant_set_integer(Plant *plant, unsigned vr, int value);
+PlantStatus plant_set_integers(Plant *plant, const unsigned vr[], size_t n, const int value[]);
 
 /* Co-simulation: advance from t to t + h with the inputs held (zero-order hold). */
 PlantStatus plant_do_step(Plant *plant, const char *function, double t, double h);
@@ -108,10 +128,17 @@ PlantStatus plant_get_event_indicators(Plant *plant, double z[], size_t n);
 /* Event mode: the stops' discrete changes; *states_changed says whether x was reset. */
 PlantStatus plant_update_discrete_states(Plant *plant, int *states_changed);
 
-/* Snapshots: serialised form = header + PlantState. */
-size_t plant_serialized_size(void);
-void plant_serialize(const PlantState *state, unsigned char *buffer);
-PlantStatus plant_deserialize(Plant *plant, const char *function, const unsigned char *buffer, size_t size,
-                              PlantState *state);
+/* Snapshots (FMU states). Each is a PlantState the instance allocated and keeps in its registry;
+ * a pointer that is not there (freed, from another instance, random) is refused without being
+ * read. A state is restored only after the checks a set value gets (the one validation path).
+ * Serialised form = header (magic, model hash, size) + PlantState. */
+PlantStatus plant_snapshot_get(Plant *plant, const char *function, void **snapshot);
+PlantStatus plant_snapshot_set(Plant *plant, const char *function, const void *snapshot);
+PlantStatus plant_snapshot_free(Plant *plant, const char *function, void **snapshot);
+PlantStatus plant_snapshot_size(Plant *plant, const char *function, const void *snapshot, size_t *size);
+PlantStatus plant_snapshot_serialize(Plant *plant, const char *function, const void *snapshot,
+                                     unsigned char *buffer, size_t size);
+PlantStatus plant_snapshot_deserialize(Plant *plant, const char *function, const unsigned char *buffer,
+                                       size_t size, void **snapshot);
 
 #endif

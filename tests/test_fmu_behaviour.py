@@ -10,10 +10,11 @@ import math
 import numpy as np
 import pytest
 
-from .fmu_harness import ERROR, OK
+from .fmu_harness import DISCARD, ERROR, OK
 
 STATES = ["elevation", "pitch", "travel", "elevation_rate", "pitch_rate", "travel_rate"]
 HOVER = {"V_f": 4.5, "V_b": 4.1, "w_d": 0.1}
+NO_STOPS = {"eps_min": -1000.0, "eps_max": 1000.0, "rho_min": -1000.0, "rho_max": 1000.0}
 
 
 def trajectory(h, steps: int = 300, t0: float = 0.0, dt: float = 0.01) -> np.ndarray:  # noqa: ANN001
@@ -27,10 +28,10 @@ def trajectory(h, steps: int = 300, t0: float = 0.0, dt: float = 0.01) -> np.nda
 
 @pytest.mark.parametrize("name,value", [("V_f", math.nan), ("V_b", math.inf), ("w_d", -math.inf),
                                         ("w_p", math.nan), ("w_t", math.nan)])
-def test_non_finite_input_is_an_error_naming_it(open_plant, version: int, name: str, value: float) -> None:
+def test_non_finite_input_is_refused_naming_it(open_plant, version: int, name: str, value: float) -> None:
     h = open_plant(version)
     h.initialize()
-    assert h.status_of(lambda: h.set({name: value})) == ERROR
+    assert h.status_of(lambda: h.set({name: value})) == DISCARD
     assert any(name in m for m in h.errors()), h.messages
     assert h.get([name])[0] == 0.0  # the bad value was not taken
 
@@ -39,16 +40,16 @@ def test_non_finite_input_is_an_error_naming_it(open_plant, version: int, name: 
                                         ("L_h", -0.2), ("L_w", 0.0), ("K_t", 0.0), ("V_max", 0.0),
                                         ("V_max", -24.0), ("tau_m", -0.01), ("b_e", -1.0),
                                         ("step_size", 0.0), ("g", math.nan), ("eps0", math.inf)])
-def test_invalid_parameter_is_an_error_naming_it(open_plant, version: int, name: str, value: float) -> None:
+def test_invalid_parameter_is_refused_naming_it(open_plant, version: int, name: str, value: float) -> None:
     h = open_plant(version)
-    assert h.status_of(lambda: h.set({name: value})) == ERROR
+    assert h.status_of(lambda: h.set({name: value})) == DISCARD
     assert any(name in m for m in h.errors()), h.messages
 
 
 @pytest.mark.parametrize("model", [2, -1, 7])
-def test_unknown_model_is_an_error(open_plant, version: int, model: int) -> None:
+def test_unknown_model_is_refused(open_plant, version: int, model: int) -> None:
     h = open_plant(version)
-    assert h.status_of(lambda: h.set({"model": model})) == ERROR
+    assert h.status_of(lambda: h.set({"model": model})) == DISCARD
     assert any("model" in m for m in h.errors())
 
 
@@ -103,15 +104,21 @@ def test_model_exchange_instance_refuses_do_step(open_plant) -> None:
 
 def test_divergence_is_an_error_with_the_time(open_plant, version: int) -> None:
     h = open_plant(version)
-    # thrusts of 1e308 N each: their sum overflows, as a numerically diverging run would
-    h.initialize({"K_t": 1.0, "V_max": 1e308, "V_f": 1e308, "V_b": 1e308})
+    # the largest friction allowed makes the elevation rate stiff: RK4 at 1 ms is unstable for it
+    # (h b_e / J_e ~ 10 > 2.8) and the state grows past the double range within one 0.1 s step
+    # (the stops out of reach: on a stop the elevation would rest instead)
+    h.initialize({"b_e": 1e4, "V_f": 10.0, "V_b": 10.0, **NO_STOPS})
     status = OK
     t = 0.0
     while status == OK and t < 10:
+        before = h.get(STATES)
         status = h.status_of(lambda t=t: h.do_step(t, 0.1))
         t += 0.1
     assert status == ERROR
     assert any("diverged" in m for m in h.errors()), h.messages
+    # the FMU keeps the last finite state and its time
+    assert h.get(STATES) == before and all(map(math.isfinite, before))
+    assert h.get(["time"])[0] == pytest.approx(t - 0.1)
     assert h.status_of(lambda: h.do_step(h.get(["time"])[0], 0.1)) == ERROR  # stays in error
 
 
