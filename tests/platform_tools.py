@@ -76,7 +76,9 @@ class Wine:
     def start(self) -> None:
         self.prefix.mkdir(parents=True, exist_ok=True)
         if self._call(self.server, "-p") != 0:
-            raise RuntimeError(f"{self.server} -p failed (WINEPREFIX={self.prefix})")
+            self._call(self.server, "-k")  # a server left by an earlier, killed run on this prefix
+            if self._call(self.server, "-p") != 0:
+                raise RuntimeError(f"{self.server} -p failed (WINEPREFIX={self.prefix})")
         if not (self.prefix / "system.reg").is_file() and self._call(self.wine, "wineboot", "-i") != 0:
             raise RuntimeError(f"wineboot failed (WINEPREFIX={self.prefix})")
 
