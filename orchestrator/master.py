@@ -260,7 +260,7 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
         recorders = [MemoryRecorder(n, record_every) for _ in loops]
     L = compiled[0].layout
     state = _State(plants, loops, compiled)
-    use_native = engine != "python" and not (why := _kernel_refusal(plants, loops)) and R > 0
+    use_native = engine != "python" and not (why := _kernel_refusal(plants, loops, compiled)) and R > 0
     if engine == "native" and not use_native:
         raise ValueError(f"run_loops: the native kernel cannot run these loops: {why}")
     step = _native_engine(state) if use_native else _python_engine(state)
@@ -319,7 +319,8 @@ KERNEL_COMPILED_FIELDS = frozenset({"layout", "F", "q", "quantised", "v_max", "u
                                     "noise_std", "seed", "observer", "derivative_a", "x0"})
 
 
-def _kernel_refusal(plants: Sequence[Plant], loops: Sequence[Loop]) -> str:
+def _kernel_refusal(plants: Sequence[Plant], loops: Sequence[Loop],
+                    compiled: Sequence[CompiledLoop] | None = None) -> str:
     """Why the native kernel cannot run these loops ("" if it can): it knows the shipped blocks
     exactly (a subclass may change a block's behaviour), the fields of Loop and CompiledLoop
     (a new one may), and the FMU plants. A change to a shipped block's behaviour that shows in
@@ -347,7 +348,7 @@ def _kernel_refusal(plants: Sequence[Plant], loops: Sequence[Loop]) -> str:
         return "a plant is not an FMU (no native_spec)"
     from .native import MAX_COLUMNS
 
-    width = compile_loop(loops[0]).layout
+    width = (compiled[0] if compiled else compile_loop(loops[0])).layout  # run_loops has compiled them
     if width.out - width.counts > MAX_COLUMNS:
         return f"the affine map has more than {MAX_COLUMNS} inputs"
     return ""
