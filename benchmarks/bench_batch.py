@@ -86,7 +86,7 @@ def study_text(name: str, runs: int, stop_time: float, onset: float) -> str:
 
 def max_rss_mb() -> float:
     """Peak RSS of this process (VmHWM: ru_maxrss would include the parent's peak, see batch.py)."""
-    from heli3dof.batch import _max_rss_kb
+    from heli3dof.studies.batch import _max_rss_kb
 
     return _max_rss_kb() / 1024.0
 
@@ -120,8 +120,8 @@ CONFIGS = (("pool_1", "process", 1), ("pool_2", "process", 2), ("dask_2", "dask"
 
 
 def throughput(runs: int, stop_time: float, repeats: int, work: Path) -> dict[str, Any]:
-    from heli3dof.batch import run_batch
-    from heli3dof.study import load_study
+    from heli3dof.config.study import load_study
+    from heli3dof.studies.batch import run_batch
 
     path = work / "throughput.toml"
     path.write_text(study_text("throughput", runs, stop_time, onset=min(1.0, stop_time / 2)))
@@ -162,8 +162,8 @@ SMALL_STUDY_TARGET = 0.65
 def plant_swap(repeats: int, work: Path) -> dict[str, Any]:
     """The shipped plant-swap study (8 runs, 4 plants) with 1 and with 2 workers, interleaved:
     the whole `run_batch` call (worker start-up included), and how busy each worker was."""
-    from heli3dof.batch import run_batch
-    from heli3dof.study import load_study
+    from heli3dof.config.study import load_study
+    from heli3dof.studies.batch import run_batch
 
     samples: dict[int, list[dict[str, Any]]] = {1: [], 2: []}
     for rep in range(repeats):
@@ -209,8 +209,8 @@ def _sampler(stop: threading.Event, peak: dict[str, float]) -> None:
 
 def memory_child(runs: int, workers: int, out: Path) -> dict[str, Any]:
     """In a fresh process: a summary-only study of `runs` short runs; what memory it took."""
-    from heli3dof.batch import run_batch
-    from heli3dof.study import load_study
+    from heli3dof.config.study import load_study
+    from heli3dof.studies.batch import run_batch
 
     path = out / f"memory-{runs}.toml"
     path.write_text(study_text(f"memory-{runs}", runs, 0.2, onset=0.05))
@@ -374,8 +374,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(json.dumps(memory_child(args.memory_child, args.workers, Path(args.work))))
         return 0
 
-    from heli3dof.fmu_build import ensure_fmus
-    from heli3dof.native import library
+    from heli3dof.fmu.build import ensure_fmus
+    from heli3dof.sim.native import library
 
     ensure_fmus()
     library()

@@ -7,7 +7,7 @@ same communication step (Ts = 1 ms) and horizon (60 s; `--quick`: 5 s): nominal 
 hover start, observer on, exact compensation, a 0.647 N m wind step at 2 s, encoder
 quantisation. The entries (see README.md for what each one times):
 
-- `ours`: `heli3dof.master.run_loop` with `FMUPlant`, recording every signal of SIGNALS;
+- `ours`: `heli3dof.sim.master.run_loop` with `FMUPlant`, recording every signal of SIGNALS;
 - `plain_fmpy`: the loop a user writes from fmpy's examples (FMU2Slave.setReal/doStep/getReal
   with lists), the controller as one numpy product of the same composed matrix as ours; checked
   to give our trajectory to 1e-12 rad (it gives it bitwise);
@@ -22,7 +22,7 @@ quantisation. The entries (see README.md for what each one times):
   on the experiment's trajectory (at exact hover libm's sin/cos of 0 are cheap);
 - `python_control`: the same sampled-data loop in python-control (`interconnect` and
   `input_output_response`), plant discretised by the FMU's own RK4 step;
-- `lockstep_64`: 64 runs in lockstep by `heli3dof.master.run_loops` (pending while the
+- `lockstep_64`: 64 runs in lockstep by `heli3dof.sim.master.run_loops` (pending while the
   master has none).
 
 Repetitions are interleaved (repetition 1 of every entry, then repetition 2, ...) so that a
@@ -61,7 +61,7 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.model_description import ModelDescription
 
 from benchmarks.plain_loop import Controller, fast_loop, user_loop
-from heli3dof.blocks import (
+from heli3dof.blocks.control import (
     Compensator,
     Constant,
     DisturbanceObserver,
@@ -71,11 +71,11 @@ from heli3dof.blocks import (
     Sensor,
     step_signal,
 )
-from heli3dof.compiled import compile_loop
-from heli3dof.design import Design, design
-from heli3dof.master import COLUMN, PLANT_INPUTS, PLANT_OUTPUTS, SIGNALS, Loop, Result, run_loop
-from heli3dof.params import load_parameter_set
-from heli3dof.plant import FMUPlant, resolve_fmu
+from heli3dof.controller.design import Design, design
+from heli3dof.model.params import load_parameter_set
+from heli3dof.sim.compiled import compile_loop
+from heli3dof.sim.master import COLUMN, PLANT_INPUTS, PLANT_OUTPUTS, SIGNALS, Loop, Result, run_loop
+from heli3dof.sim.plant import FMUPlant, resolve_fmu
 
 TS = 1e-3                  # s, controller sample time = communication step
 FULL_HORIZON = 60.0        # s
@@ -826,8 +826,8 @@ LOCKSTEP_RUNS = 64
 
 
 def _lockstep_once(ctx: Context, runs: int, summary: bool) -> Sample:
-    from heli3dof.master import run_loops
-    from heli3dof.recording import SummaryRecorder
+    from heli3dof.output.recording import SummaryRecorder
+    from heli3dof.sim.master import run_loops
 
     loops = [paper_loop(ctx.design, ctx.horizon) for _ in range(runs)]
     t0 = time.perf_counter()

@@ -29,8 +29,8 @@ from typing import Any
 
 from fmpy import extract, read_model_description
 
-from heli3dof.fmu_build import build_fmus
-from heli3dof.platforms import PLATFORMS, Platform, host, select
+from heli3dof.fmu.build import build_fmus
+from heli3dof.fmu.platforms import PLATFORMS, Platform, host, select
 from tests.platform_tools import Wine, build_driver, qemu_aarch64, run_to_files
 
 from .bench_batch import machine_info

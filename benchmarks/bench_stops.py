@@ -28,8 +28,8 @@ from typing import Any
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from heli3dof.fmu_build import ensure_fmus
-from heli3dof.params import load_parameter_set
+from heli3dof.fmu.build import ensure_fmus
+from heli3dof.model.params import load_parameter_set
 
 HORIZON = 60.0  # s
 NO_STOPS = {"eps_min": -1000.0, "eps_max": 1000.0, "rho_min": -1000.0, "rho_max": 1000.0}

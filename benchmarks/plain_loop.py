@@ -1,6 +1,6 @@
 """The closed loop as an fmpy user writes it, and the fastest we can write with fmpy's public API.
 
-Both run the controller of `heli3dof.compiled` (the composed matrix F: observer, servo and
+Both run the controller of `heli3dof.sim.compiled` (the composed matrix F: observer, servo and
 compensation in one map; encoder quantisation; the amplifier limit) in the same arithmetic as
 ours (the products of F and s summed along each row, as numpy's `sum` does), so they must give
 our numbers. This module imports numpy only: the plain end-to-end script of
@@ -15,12 +15,12 @@ from typing import Any
 
 import numpy as np
 
-N_SIGNALS = 31  # heli3dof.master.SIGNALS, in its order
+N_SIGNALS = 31  # heli3dof.sim.master.SIGNALS, in its order
 
 
 @dataclass(frozen=True)
 class Controller:
-    """The composed controller (heli3dof.compiled.CompiledLoop as plain arrays)."""
+    """The composed controller (heli3dof.sim.compiled.CompiledLoop as plain arrays)."""
 
     F: np.ndarray       # (nc + 4) x ns
     q: np.ndarray       # rad per count

@@ -8,17 +8,20 @@ The Python API (docs/api.md)::
     d = heli3dof.design("scenarios/paper-exact.toml")   # d.K (u = +K x_e, the paper's sign), d.poles
     d.to_ss().servo_loop, d.margins()
 
-Installed and imported as `heli3dof` (the source folder is orchestrator/). The submodules
-`heli3dof.design`, `.batch` and `.identify` are reached with `from heli3dof.design import ...`
-(the package attributes of those names are the API functions).
+Installed and imported as `heli3dof` (the source folder is orchestrator/). Its subpackages, in
+the order the data flows (each imports only those before it; README, "What is here"): `model`
+(variable table, parameter sets, equations), `fmu` (building and reading the FMU), `controller`
+(LQ servo and observer design), `blocks` (the discrete-time blocks), `sim` (the master loop, its
+native kernel, the plant handle), `config` (scenario and study files), `output` (result files,
+run folders, figures, SSP), `experiment` (a scenario's loop and its run), `studies` (batches) and
+`identification`; `api` and `cli` on top.
 """
 
 from __future__ import annotations
 
 import sys as _sys
-import types as _types
 
-__version__ = "0.1.0"
+from .version import __version__
 
 # One copy of the package: it is `heli3dof` (the folder orchestrator/ is its source). Imported a
 # second time under the folder's name (from the checkout's root), its classes and caches would
@@ -34,23 +37,7 @@ __all__ = [
     "batch", "build_fmu", "design", "identify", "load_scenario", "load_study", "run",
 ]
 
-#: API functions with the names of submodules: the first import of such a submodule would rebind
-#: the package's attribute to the module; the package's class keeps the function.
-_FUNCTIONS = ("design", "batch", "identify")
-
-
-class _Package(_types.ModuleType):
-    """The package module, whose API functions keep their names (see _FUNCTIONS)."""
-
-    def __setattr__(self, name: str, value: object) -> None:
-        if name in _FUNCTIONS and isinstance(value, _types.ModuleType) and callable(self.__dict__.get(name)):
-            return
-        super().__setattr__(name, value)
-
-
-_sys.modules[__name__].__class__ = _Package
-
 from .api import Result, batch, build_fmu, design, identify, load_scenario, load_study, run  # noqa: E402
-from .design import Design  # noqa: E402
+from .config.scenario import Scenario  # noqa: E402
+from .controller.design import Design  # noqa: E402
 from .errors import ConfigError, DesignError, FMUError, Heli3DoFError  # noqa: E402
-from .scenario import Scenario  # noqa: E402

@@ -14,18 +14,18 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .design import DEFAULT_SAMPLE_TIME, Design
+from .config.scenario import Scenario, scenario_from_dict
+from .controller.design import DEFAULT_SAMPLE_TIME, Design
 from .errors import ConfigError
-from .scenario import Scenario, scenario_from_dict
 
 if TYPE_CHECKING:
     import pandas
 
-    from .batch import BatchOutcome
-    from .identify import Identification
-    from .master import Result as _Run
-    from .metrics import Metrics
-    from .study import Study
+    from .config.study import Study
+    from .identification.identify import Identification
+    from .sim.master import Result as _Run
+    from .sim.metrics import Metrics
+    from .studies.batch import BatchOutcome
 
 ScenarioLike = Scenario | str | Path | Mapping[str, Any]
 
@@ -35,7 +35,7 @@ def load_scenario(source: ScenarioLike, set: Mapping[str, Any] | None = None) ->
     of the file's content, with `set` (dotted key -> value, e.g. `{"disturbance.0.value": 0.3}`)
     applied and validated as part of it. Bad input raises `heli3dof.ConfigError` naming the
     file, the key, the value and what is allowed."""
-    from .scenario import load_scenario as _load
+    from .config.scenario import load_scenario as _load
 
     if isinstance(source, Scenario):
         if not set:
@@ -111,8 +111,8 @@ class Result:
         effective scenario as `scenario.toml`. Returns that folder."""
         from dataclasses import replace
 
-        from .results_io import write_scenario_run
-        from .scenario import OUTPUT_FORMATS
+        from .config.scenario import OUTPUT_FORMATS
+        from .output.results import write_scenario_run
 
         scenario = self.scenario
         if formats is not None:
@@ -127,8 +127,8 @@ class Result:
 def run(scenario: ScenarioLike, set: Mapping[str, Any] | None = None) -> Result:
     """Run a scenario (path, shipped name, dict or `Scenario`, with `set` changes) against its
     plant FMU (built on first use). Nothing is written; `Result.save` writes the files."""
-    from .metrics import compute_metrics
-    from .scenario import run_scenario
+    from .config.scenario import run_scenario
+    from .sim.metrics import compute_metrics
 
     s = load_scenario(scenario, set)
     start = _time.perf_counter()
@@ -144,8 +144,8 @@ def design(source: ScenarioLike | None = None, set: Mapping[str, Any] | None = N
     parameter set (`params=` a name or .toml path, with the default weights, `method` and
     `sample_time` in s). The returned `Design` holds `K`, `K_d` (paper sign, `u = +K x_e`),
     `G`, `poles`, `margins()` and `to_ss()`."""
-    from .design import design as _design
-    from .scenario import scenario_design
+    from .config.scenario import scenario_design
+    from .controller.design import design as _design
 
     if source is not None and params is not None:
         raise ConfigError("heli3dof.design", "params", str(params), "either a scenario or params=, not both")
@@ -158,7 +158,7 @@ def design(source: ScenarioLike | None = None, set: Mapping[str, Any] | None = N
 def load_study(path: str | Path, set: Mapping[str, Any] | None = None) -> Study:
     """A validated study file (docs/batch.md) with `set` changes: keys of the study schema
     (`monte_carlo.runs`), or scenario keys, which go to the study's [set] table."""
-    from .study import load_study as _load
+    from .config.study import load_study as _load
 
     return _load(path, set)
 
@@ -171,8 +171,8 @@ def batch(study: str | Path | Study, workers: int = 1, backend: str = "process",
     (`backend` "process" or "dask"), resuming what is on disk. Returns a `BatchOutcome` (folder,
     runs, statuses, failures, elapsed s, files); the per-run table is `outcome.folder /
     "summary.csv"`."""
-    from .batch import run_batch
-    from .study import Study as _Study
+    from .config.study import Study as _Study
+    from .studies.batch import run_batch
 
     s = study if isinstance(study, _Study) and not set else load_study(
         study.file if isinstance(study, _Study) else study, set)
@@ -186,7 +186,7 @@ def identify(logs: Sequence[str | Path], prior: str | Path = "nominal", model: s
     """Fit the identifiable parameter groups to logged runs (CSV files as `heli3dof run` writes;
     docs/identification.md). Returns an `Identification` (`.parameters`, the fitted set;
     `.fit`, estimates with confidence intervals)."""
-    from .identify import identify as _identify
+    from .identification.identify import identify as _identify
 
     return _identify(list(logs), prior=prior, model=model, fix=fix, free=free, name=name)
 
@@ -194,7 +194,7 @@ def identify(logs: Sequence[str | Path], prior: str | Path = "nominal", model: s
 def build_fmu(out: str | Path | None = None) -> dict[int, Path]:
     """Build the plant FMUs (FMI 2.0 and 3.0) into `out` (default: the build folder);
     returns {2: path, 3: path}."""
-    from .fmu_build import build_fmus
+    from .fmu.build import build_fmus
     from .paths import FMU_BUILD
 
     return build_fmus(Path(out) if out is not None else FMU_BUILD)

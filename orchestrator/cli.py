@@ -19,12 +19,12 @@ from typing import TYPE_CHECKING, NoReturn
 from .errors import ConfigError, Heli3DoFError
 
 if TYPE_CHECKING:
-    from .metrics import Metrics
+    from .sim.metrics import Metrics
 
 
 def _build_fmu(args: argparse.Namespace) -> None:
-    from .fmu_build import build_fmus
-    from .platforms import select
+    from .fmu.build import build_fmus
+    from .fmu.platforms import select
 
     requested = None
     if args.platforms:
@@ -39,8 +39,8 @@ def _build_fmu(args: argparse.Namespace) -> None:
 
 
 def _info(args: argparse.Namespace) -> None:
-    from .fmu_info import info_text
-    from .plant import model_description
+    from .fmu.info import info_text
+    from .sim.plant import model_description
 
     model_description(args.fmu)  # a clear message for a missing or broken file
     print(info_text(args.fmu), end="")
@@ -55,9 +55,9 @@ def _demo(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     import time
 
-    from .results_io import write_scenario_run
-    from .run_folder import replace_folder
-    from .scenario import load_scenario, run_scenario
+    from .config.scenario import load_scenario, run_scenario
+    from .output.results import write_scenario_run
+    from .output.run_folder import replace_folder
 
     scenario = load_scenario(args.scenario, _assignments(args))
     start = time.perf_counter()
@@ -98,14 +98,14 @@ def summary_text(name: str, m: Metrics, wall: float) -> str:
 
 
 def _assignments(args: argparse.Namespace) -> dict[str, object]:
-    from .overrides import parse_assignments
+    from .config.overrides import parse_assignments
 
     return parse_assignments(getattr(args, "set", None) or [])
 
 
 def _design(args: argparse.Namespace) -> None:
-    from .design import DEFAULT_SAMPLE_TIME, design, report
-    from .scenario import load_scenario, scenario_design
+    from .config.scenario import load_scenario, scenario_design
+    from .controller.design import DEFAULT_SAMPLE_TIME, design, report
 
     changes = _assignments(args)
     if args.scenario is None:
@@ -142,15 +142,6 @@ def _exits(*codes: str) -> str:
     return "exit status:\n  0: success\n" + "".join(f"  {c}\n" for c in (*codes, EXIT_USAGE))
 
 
-def add_set_argument(parser: argparse.ArgumentParser, schema: str) -> None:
-    """`--set KEY=VALUE`, repeatable (heli3dof.overrides)."""
-    parser.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
-                        help=f"change one key of the {schema} before it is validated, as if the file said "
-                             "it: a dotted key (stop_time, observer.poles, disturbance.0.value, "
-                             "plant.overrides.K_t), a TOML value (0.3, true, [-8, -9], \"text\"; a bare word "
-                             "is a string); repeatable")
-
-
 #: Commands whose arguments live in their (heavy) modules, imported only when that command runs
 #: (so that `heli3dof run` does not import identification, SSP and batch code):
 #: (command, help, description, exit codes, module, its argument function, its main).
@@ -158,11 +149,11 @@ LAZY_COMMANDS = (
     ("identify", "estimate plant parameters from logged runs (docs/identification.md)",
      "Fit the identifiable parameter groups to logged runs (CSV), with confidence intervals, "
      "and write a parameter set (docs/identification.md).",
-     ("1: the fit failed or its check did not hold",), ".identify", "add_identify_arguments",
+     ("1: the fit failed or its check did not hold",), ".identification.identify", "add_identify_arguments",
      "identify_main"),
     ("export-ssp", "the plant FMU and its parameter sets as an SSP package",
      "Write an SSP package (.ssp) holding the plant FMU and parameter sets as .ssv files, "
-     "for other FMI tools.", (), ".ssp", "add_export_ssp_arguments", "export_ssp_main"),
+     "for other FMI tools.", (), ".output.ssp", "add_export_ssp_arguments", "export_ssp_main"),
     ("batch", "run a study file: many runs on a process pool or Dask (docs/batch.md)",
      "Run a study (docs/batch.md): sweeps, cases, Monte Carlo, plant swaps, on a process pool "
      "or Dask, resumable (runs already on disk are kept), with a summary (CSV, Parquet) and "
@@ -170,13 +161,14 @@ LAZY_COMMANDS = (
      "its count and one run.",
      ("1: some runs failed (error, exception, timeout, crashed; diverged runs are results)",
       "130: interrupted (finished runs are on disk; run the same command again)"),
-     ".batch", "add_batch_arguments", "batch_main"),
+     ".studies.batch", "add_batch_arguments", "batch_main"),
 )
 
 
 def parser(command_name: str | None = None) -> argparse.ArgumentParser:
     """The command-line interface; with `command_name`, only that one of LAZY_COMMANDS is complete."""
-    from . import __version__
+    from .config.overrides import add_set_argument
+    from .version import __version__
 
     p = _Parser(prog="heli3dof", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
                 epilog=_exits("1: the command ran and failed (see the command's help)", "130: interrupted"))

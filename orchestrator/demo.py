@@ -18,13 +18,13 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from .master import Result
-from .metrics import Metrics, compute_metrics
+from .config.scenario import load_scenario, run_scenario
+from .output.plots import plot_elevations, plot_estimates, plot_front_voltage, plot_run
+from .output.results import atomic_file, write_json, write_scenario_run
+from .output.run_folder import make_folder
 from .paths import SCENARIOS
-from .plots import plot_elevations, plot_estimates, plot_front_voltage, plot_run
-from .results_io import atomic_file, write_json, write_scenario_run
-from .run_folder import make_folder
-from .scenario import load_scenario, run_scenario
+from .sim.master import Result
+from .sim.metrics import Metrics, compute_metrics
 
 MODES = ("off", "eq14", "exact")
 LABELS = {"off": "no compensation", "eq14": "paper Eq. (14)", "exact": "exact compensation"}

@@ -12,7 +12,7 @@ import fmpy
 import pytest
 from fmpy import read_model_description
 
-from heli3dof.fmu_build import fmi_headers
+from heli3dof.fmu.build import fmi_headers
 
 from .fmu_harness import unzipped
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from heli3dof.fmu_build import ensure_fmus
+from heli3dof.fmu.build import ensure_fmus
 
 from .fmu_harness import Harness
 

@@ -9,8 +9,8 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from heli3dof.fmu_build import fmi_headers
-from heli3dof.platforms import Platform
+from heli3dof.fmu.build import fmi_headers
+from heli3dof.fmu.platforms import Platform
 
 DRIVER = Path(__file__).parent / "c" / "fmu_trajectory.c"
 TIMEOUT = 180

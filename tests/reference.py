@@ -1,6 +1,6 @@
 """Independent reference solutions of the plant equations for the FMU tests.
 
-The plant equations are those of `heli3dof.plant_equations` (the contract stated in Python,
+The plant equations are those of `heli3dof.model.equations` (the contract stated in Python,
 independently of the C sources); here they are integrated by scipy's DOP853 at rtol 1e-12, or,
 for the linear model, by the matrix exponential of scipy.linalg.expm.
 """
@@ -12,9 +12,9 @@ from collections.abc import Callable, Mapping
 import numpy as np
 from scipy.linalg import expm
 
-from heli3dof.monolithic import integrate
-from heli3dof.params import elevation_inertia, hover_voltage, pitch_inertia
-from heli3dof.plant_equations import FREE, apply_stops, initial_state
+from heli3dof.model.equations import FREE, apply_stops, initial_state
+from heli3dof.model.params import elevation_inertia, hover_voltage, pitch_inertia
+from heli3dof.sim.monolithic import integrate
 
 Inputs = Callable[[float], np.ndarray]  # u(t_k) = [V_f, V_b, w_d, w_p, w_t], held over a step
 

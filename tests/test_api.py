@@ -14,12 +14,12 @@ import pytest
 
 import heli3dof
 from heli3dof.cli import main
-from heli3dof.design_ss import open_loop
+from heli3dof.controller.systems import open_loop
 from heli3dof.errors import ConfigError
-from heli3dof.linear_model import linear_model
-from heli3dof.params import load_parameter_set
+from heli3dof.model.linear import linear_model
+from heli3dof.model.params import load_parameter_set
+from heli3dof.model.variables import parameter_defaults
 from heli3dof.paths import SCENARIOS
-from heli3dof.variables import parameter_defaults
 
 PAPER = SCENARIOS / "paper-exact.toml"
 
@@ -65,7 +65,7 @@ def test_set_changes_validate_like_the_file() -> None:
 
 
 def test_parse_assignments_reads_toml_values() -> None:
-    from heli3dof.overrides import parse_assignments
+    from heli3dof.config.overrides import parse_assignments
 
     got = parse_assignments(["a=0.3", "b=true", "c=[-8, -9]", 'd="x y"', "e=quanser-catalog", "f=3"])
     assert got == {"a": 0.3, "b": True, "c": [-8, -9], "d": "x y", "e": "quanser-catalog", "f": 3}
@@ -208,7 +208,7 @@ def test_info_lists_parameters_types_and_platforms(fmus: dict[int, str],
 
 
 def test_task_size_spreads_small_studies_over_every_worker() -> None:
-    from heli3dof.batch import task_size
+    from heli3dof.studies.batch import task_size
 
     assert task_size(8, 2, 16) == 1          # plant-swap: 8 tasks, both workers busy
     assert task_size(18, 2, 16) == 3         # 6 tasks of 3 (was 16 + 2)
@@ -218,7 +218,7 @@ def test_task_size_spreads_small_studies_over_every_worker() -> None:
 
 def test_the_chatter_the_figures_explain_is_the_quantisation() -> None:
     """The note under the estimate and voltage figures: without quantisation the chatter goes."""
-    from heli3dof.plots import QUANTISATION_NOTE
+    from heli3dof.output.plots import QUANTISATION_NOTE
 
     assert "sensor.quantise = false" in QUANTISATION_NOTE
     spread = {}
@@ -258,7 +258,7 @@ draw = [{{ name = "mass", parameters = ["M_f"], distribution = "uniform", low = 
 
 
 def test_failure_reason_groups_run_specific_numbers() -> None:
-    from heli3dof.batch import failure_reason
+    from heli3dof.studies.batch import failure_reason
 
     a = failure_reason("plant.overrides.M_f = -0.4313751651666652; allowed: a number > 0")
     assert a == failure_reason("plant.overrides.M_f = -0.39597; allowed: a number > 0")
@@ -267,8 +267,8 @@ def test_failure_reason_groups_run_specific_numbers() -> None:
 
 
 def test_figure_labels_are_words_with_units() -> None:
-    from heli3dof.batch_report import key_label, metric_label
-    from heli3dof.study import load_study
+    from heli3dof.config.study import load_study
+    from heli3dof.studies.report import key_label, metric_label
 
     sweep = load_study(SCENARIOS / "studies" / "compensation-sweep.toml")
     assert key_label(sweep, "disturbance[0].value") == "wind torque w_d step size [N·m]"

@@ -15,13 +15,13 @@ from typing import Any
 
 import pytest
 
-from heli3dof.batch import add_batch_arguments, batch_main, run_batch
+from heli3dof.config.scenario import run_scenario
+from heli3dof.config.study import Study, load_study
 from heli3dof.errors import FMUError, Heli3DoFError
-from heli3dof.metrics import compute_metrics
+from heli3dof.fmu.third_party import PYTHON_PLANT_VARIABLES
 from heli3dof.paths import ROOT, SCENARIOS
-from heli3dof.scenario import run_scenario
-from heli3dof.study import Study, load_study
-from heli3dof.third_party import PYTHON_PLANT_VARIABLES
+from heli3dof.sim.metrics import compute_metrics
+from heli3dof.studies.batch import add_batch_arguments, batch_main, run_batch
 
 BASE = SCENARIOS / "paper-exact.toml"
 #: A 50-run study: 2 compensation modes x 25 Monte Carlo plants (mass, thrust factor), 3 s each.
@@ -102,7 +102,7 @@ def test_killed_and_resumed_batch_gives_the_same_summary(fifty: tuple[Path, byte
     path, reference = fifty
     slow = study_file(tmp_path, path.read_text() + "[batch]\ngroup_size = 1\n", "slow")  # 50 tasks
     parts = tmp_path / "out" / "fifty" / "parts"
-    command = [sys.executable, "-m", "heli3dof.batch", str(slow), "--workers", "1", "--out",
+    command = [sys.executable, "-m", "heli3dof.studies.batch", str(slow), "--workers", "1", "--out",
                str(tmp_path / "out"), "--quiet", "--no-figures"]
     proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     limit = time.monotonic() + 120
@@ -197,7 +197,7 @@ def test_a_worker_that_dies_is_replaced_and_only_its_run_is_marked(fifty: tuple[
 
 
 def test_an_exception_in_a_run_is_recorded(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from heli3dof.batch import _WorkerState
+    from heli3dof.studies.batch import _WorkerState
 
     original = _WorkerState.loop
 
@@ -345,6 +345,6 @@ def test_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
     with pytest.raises(Heli3DoFError, match=r"pip install 'heli3dof\[dask\]'"):
         batch_main(parser.parse_args([str(path), "--backend", "dask", "--out", str(tmp_path / "d"), "--quiet",
                                       "--retry-failed"]))
-    proc = subprocess.run([sys.executable, "-m", "heli3dof.batch", str(tmp_path / "nope.toml")],
+    proc = subprocess.run([sys.executable, "-m", "heli3dof.studies.batch", str(tmp_path / "nope.toml")],
                           cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 2 and "nope.toml" in proc.stderr and "Traceback" not in proc.stderr

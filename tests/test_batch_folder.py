@@ -8,9 +8,9 @@ import json
 from pathlib import Path
 
 from heli3dof import __version__
-from heli3dof.batch import run_batch
+from heli3dof.config.study import load_study
 from heli3dof.paths import SCENARIOS
-from heli3dof.study import load_study
+from heli3dof.studies.batch import run_batch
 
 FIRST = f"""name = "again"
 base = "{SCENARIOS / 'paper-exact.toml'}"

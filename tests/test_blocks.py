@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from heli3dof import blocks
-from heli3dof.design import disturbance_observer, lq_servo
+from heli3dof.blocks import control as blocks
+from heli3dof.controller.design import disturbance_observer, lq_servo
 from heli3dof.errors import DesignError
-from heli3dof.linear_model import linear_model
-from heli3dof.params import load_parameter_set
+from heli3dof.model.linear import linear_model
+from heli3dof.model.params import load_parameter_set
 
 TS = 1e-3
 

@@ -15,8 +15,8 @@ import scipy.io
 from fmpy.util import read_csv
 
 from heli3dof.cli import main
-from heli3dof.master import SIGNALS
 from heli3dof.paths import SCENARIOS
+from heli3dof.sim.master import SIGNALS
 
 SHORT = """
 name = "short"

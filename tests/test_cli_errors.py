@@ -159,8 +159,8 @@ def test_ctrl_c_during_a_run_is_one_line_and_status_130(tmp_path: Path, fmus: di
 def test_out_of_memory_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                    capsys: pytest.CaptureFixture[str]):
     """A run too long for the memory (numpy's allocation error is a MemoryError) is a message."""
-    from heli3dof import scenario
     from heli3dof.cli import main
+    from heli3dof.config import scenario
 
     def too_big(*_: object) -> None:
         raise MemoryError("Unable to allocate 74.5 GiB for an array with shape (10000000001,)")

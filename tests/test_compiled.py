@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from heli3dof.blocks import (
+from heli3dof.blocks.control import (
     Chirp,
     Compensator,
     Constant,
@@ -22,11 +22,11 @@ from heli3dof.blocks import (
     Sensor,
     step_signal,
 )
-from heli3dof.design import design
-from heli3dof.master import COLUMN, SIGNALS, Loop, run_loop, run_loops
-from heli3dof.params import load_parameter_set
-from heli3dof.plant import FMUPlant, resolve_fmu
-from heli3dof.scenario import Sum, build_loop, scenario_from_dict
+from heli3dof.config.scenario import Sum, build_loop, scenario_from_dict
+from heli3dof.controller.design import design
+from heli3dof.model.params import load_parameter_set
+from heli3dof.sim.master import COLUMN, SIGNALS, Loop, run_loop, run_loops
+from heli3dof.sim.plant import FMUPlant, resolve_fmu
 
 P = load_parameter_set("nominal")
 HOVER = [P.u0, P.u0, 0.0, 0.0, 0.0]
@@ -49,7 +49,7 @@ def make_loop(observer: bool = True, noise: bool = False, mode: str = "exact", s
 
 
 def block_loop(plant: FMUPlant, loop: Loop) -> np.ndarray:
-    """The loop of heli3dof.master written out with the blocks' own step methods."""
+    """The loop of heli3dof.sim.master written out with the blocks' own step methods."""
     n, Ts = loop.n_samples, loop.sample_time
     out = np.zeros((n, len(SIGNALS)))
     u_applied = np.zeros(2)

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy.linalg import expm, solve_continuous_are, solve_continuous_lyapunov, solve_discrete_lyapunov
 
-from heli3dof.blocks import CLAY_TORQUE, ENCODER_COUNTS, DisturbanceObserver, LQServo, Sensor
-from heli3dof.design import (
+from heli3dof.blocks.control import CLAY_TORQUE, ENCODER_COUNTS, DisturbanceObserver, LQServo, Sensor
+from heli3dof.controller.design import (
     DEFAULT_MEASUREMENT_NOISE,
     DEFAULT_OBSERVER_POLES,
     DEFAULT_PROCESS_NOISE,
@@ -25,8 +25,8 @@ from heli3dof.design import (
     lq_servo,
 )
 from heli3dof.errors import DesignError
-from heli3dof.linear_model import linear_model
-from heli3dof.params import load_parameter_set
+from heli3dof.model.linear import linear_model
+from heli3dof.model.params import load_parameter_set
 
 TS = 1e-3
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from heli3dof.params import load_parameter_set
+from heli3dof.model.params import load_parameter_set
 
 from .reference import linear_reference, paper_matrices, zoh_reference
 

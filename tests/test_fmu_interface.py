@@ -11,8 +11,8 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from heli3dof.params import load_parameter_set
-from heli3dof.variables import INPUT_UNITS, OUTPUT_UNITS, load_table
+from heli3dof.model.params import load_parameter_set
+from heli3dof.model.variables import INPUT_UNITS, OUTPUT_UNITS, load_table
 
 from .fmu_harness import Harness
 

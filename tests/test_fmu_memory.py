@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from heli3dof.fmu_build import build_fmus
+from heli3dof.fmu.build import build_fmus
 
 from .c_drivers import FUZZ, SANITIZER_ENV, VALGRIND, Target, compile_driver, needs_valgrind, report, run
 

@@ -37,10 +37,8 @@ from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
 from heli3dof.cli import main
-from heli3dof.fmu_build import fmi_headers, lacks_platforms
-from heli3dof.params import load_parameter_set
-from heli3dof.paths import BUILD
-from heli3dof.platforms import (
+from heli3dof.fmu.build import fmi_headers, lacks_platforms
+from heli3dof.fmu.platforms import (
     PLATFORMS,
     Platform,
     exported_symbols,
@@ -48,7 +46,9 @@ from heli3dof.platforms import (
     imported_libraries,
     select,
 )
-from heli3dof.ssp import export_ssp
+from heli3dof.model.params import load_parameter_set
+from heli3dof.output.ssp import export_ssp
+from heli3dof.paths import BUILD
 
 from . import platform_tools
 from .fmu_harness import unzipped
@@ -56,7 +56,7 @@ from .platform_tools import TIMEOUT, Wine, qemu_aarch64
 
 TOLERANCE = 1e-12  # rad, rad/s and V
 
-#: The folders of the standards, written out here (not taken from heli3dof.platforms).
+#: The folders of the standards, written out here (not taken from heli3dof.fmu.platforms).
 FOLDERS = {2: {"x86_64-linux": "binaries/linux64/Heli3DoF.so",
                "x86_64-windows": "binaries/win64/Heli3DoF.dll",
                "aarch64-linux": "binaries/aarch64-linux/Heli3DoF.so"},
@@ -392,7 +392,7 @@ def without(monkeypatch: pytest.MonkeyPatch, *programs: str) -> None:
     def which(name: str, *args, **kwargs):  # noqa: ANN002, ANN003, ANN202
         return None if name in programs else real(name, *args, **kwargs)
 
-    monkeypatch.setattr("heli3dof.platforms.shutil.which", which)
+    monkeypatch.setattr("heli3dof.fmu.platforms.shutil.which", which)
 
 
 def test_an_fmu_without_an_available_platform_is_rebuilt(tmp_path: Path) -> None:

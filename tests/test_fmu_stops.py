@@ -1,6 +1,6 @@
 """The mechanical stops: the FMU against scipy's event location on the same contract.
 
-The reference (`heli3dof.monolithic.integrate`) is the contract's equations in Python,
+The reference (`heli3dof.sim.monolithic.integrate`) is the contract's equations in Python,
 integrated by DOP853 at rtol 1e-12 with `solve_ivp` events on the stop indicators; the FMU
 locates the same events inside doStep by bisection on its RK4 step. The FMU reports every
 event in its log (category logEvents, when debug logging is on).
@@ -14,13 +14,13 @@ import re
 import numpy as np
 import pytest
 
-from heli3dof.master import Result, run_loop
-from heli3dof.monolithic import ScipyPlant, StopEvent, integrate
-from heli3dof.params import load_parameter_set
+from heli3dof.config.scenario import build_loop, load_scenario, run_scenario
+from heli3dof.model.equations import FREE, initial_state
+from heli3dof.model.params import load_parameter_set
 from heli3dof.paths import SCENARIOS
-from heli3dof.plant import FMUPlant, resolve_fmu
-from heli3dof.plant_equations import FREE, initial_state
-from heli3dof.scenario import build_loop, load_scenario, run_scenario
+from heli3dof.sim.master import Result, run_loop
+from heli3dof.sim.monolithic import ScipyPlant, StopEvent, integrate
+from heli3dof.sim.plant import FMUPlant, resolve_fmu
 
 EVENT = re.compile(r"stop event at t = (\S+) s: (elevation|pitch) (lower|upper) stop, (\S+), "
                    r"rate (\S+) -> (\S+) rad/s")
@@ -346,7 +346,7 @@ def test_scenario_matches_the_monolithic_reference(name: str, stop_time: float |
 def test_mismatch_sample_too_weak_to_fly_lies_on_its_stop() -> None:
     """The study's -90 % thrust sample: the arm falls onto the table and lies there (ok, not
     diverged); the -50 % sample still hovers off the stop."""
-    from heli3dof.study import load_study
+    from heli3dof.config.study import load_study
 
     study = load_study(SCENARIOS / "studies" / "mismatch-stops.toml")
     for spec in study.runs():

@@ -20,8 +20,8 @@ import pytest
 from fmpy import read_model_description
 
 from heli3dof.errors import FMUError
-from heli3dof.fmu_build import Model, check_ranges, load_model
-from heli3dof.variables import load_table
+from heli3dof.fmu.build import Model, check_ranges, load_model
+from heli3dof.model.variables import load_table
 
 from .fmu_harness import DISCARD, ERROR, OK
 

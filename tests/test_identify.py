@@ -15,8 +15,10 @@ import numpy as np
 import pytest
 
 from heli3dof._toml import tomllib
+from heli3dof.config.scenario import load_scenario, run_scenario
 from heli3dof.errors import ConfigError, Heli3DoFError
-from heli3dof.identify import (
+from heli3dof.identification.fit import GROUPS, group_scales, groups_of
+from heli3dof.identification.identify import (
     IdentificationError,
     LogError,
     add_identify_arguments,
@@ -26,10 +28,8 @@ from heli3dof.identify import (
     parameters_from_groups,
     read_log,
 )
-from heli3dof.identify_fit import GROUPS, group_scales, groups_of
-from heli3dof.params import load_parameter_set
+from heli3dof.model.params import load_parameter_set
 from heli3dof.paths import SCENARIOS
-from heli3dof.scenario import load_scenario, run_scenario
 
 NOMINAL = load_parameter_set("nominal")
 #: The "rig": every group moved off the prior (heavier thrust, counterweight, unequal rotors,

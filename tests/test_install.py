@@ -19,7 +19,12 @@ def test_wheel_runs_the_paper_experiment_from_another_folder(tmp_path: Path) -> 
                     "-w", str(wheels), str(ROOT)], check=True, capture_output=True, timeout=300)
     (wheel,) = wheels.glob("heli3dof-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
-    for needed in ("heli3dof/native/kernel.c", "heli3dof/native/lockstep.h", "heli3dof/native/CMakeLists.txt",
+    # every module of the source folder (pyproject lists the subpackages by hand: this is the check)
+    modules = {"heli3dof/" + p.relative_to(ROOT / "orchestrator").as_posix()
+               for p in (ROOT / "orchestrator").rglob("*.py")}
+    assert modules <= names, f"{wheel.name} lacks {sorted(modules - names)}"
+    for needed in ("heli3dof/sim/native/kernel.c", "heli3dof/sim/native/lockstep.h",
+                   "heli3dof/sim/native/CMakeLists.txt",
                    "heli3dof/_data/fmu_src/model.c", "heli3dof/_data/fmu_src/variables.toml",
                    "heli3dof/_data/models/nominal.toml", "heli3dof/_data/scenarios/paper-exact.toml"):
         assert needed in names, f"{wheel.name} lacks {needed}"

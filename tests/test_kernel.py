@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import heli3dof.master as master
-from heli3dof.blocks import LQServo, Sensor
-from heli3dof.master import COLUMN, Loop, Result, run_loop, run_loops
-from heli3dof.metrics import compute_metrics
-from heli3dof.plant import FMUPlant, resolve_fmu
-from heli3dof.scenario import Scenario, build_loop, load_scenario
-from heli3dof.study import load_study
+import heli3dof.sim.master as master
+from heli3dof.blocks.control import LQServo, Sensor
+from heli3dof.config.scenario import Scenario, build_loop, load_scenario
+from heli3dof.config.study import load_study
+from heli3dof.sim.master import COLUMN, Loop, Result, run_loop, run_loops
+from heli3dof.sim.metrics import compute_metrics
+from heli3dof.sim.plant import FMUPlant, resolve_fmu
 
 from .test_compiled import fmu, make_loop
 from .test_master import NO_STOPS
@@ -150,8 +150,8 @@ def test_a_compiled_loop_with_a_part_the_kernel_does_not_know_falls_back(
 
 
 def test_a_non_fmu_plant_runs_on_the_python_path() -> None:
-    from heli3dof.monolithic import ScipyPlant
-    from heli3dof.params import load_parameter_set
+    from heli3dof.model.params import load_parameter_set
+    from heli3dof.sim.monolithic import ScipyPlant
 
     P = load_parameter_set("nominal")
     plant = ScipyPlant(P.values, np.array([P.u0, P.u0, 0, 0, 0]))

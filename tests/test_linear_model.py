@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from heli3dof.errors import DesignError
-from heli3dof.linear_model import augmented_system, extended_system, linear_model
-from heli3dof.params import load_parameter_set
-from heli3dof.plant_equations import derivatives
+from heli3dof.model.equations import derivatives
+from heli3dof.model.linear import augmented_system, extended_system, linear_model
+from heli3dof.model.params import load_parameter_set
 
 PERTURBED = {"M_f": 0.81, "M_b": 0.81, "M_w": 2.05, "L_a": 0.62, "L_h": 0.19, "L_w": 0.43, "K_t": 0.135}
 

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from heli3dof.blocks import (
+from heli3dof.blocks.control import (
     CLAY_TORQUE,
     Compensator,
     Constant,
@@ -20,11 +20,11 @@ from heli3dof.blocks import (
     Sensor,
     step_signal,
 )
-from heli3dof.design import design
-from heli3dof.master import Loop, Result, run_loop
-from heli3dof.monolithic import ScipyPlant
-from heli3dof.params import load_parameter_set
-from heli3dof.plant import FMUPlant, resolve_fmu
+from heli3dof.controller.design import design
+from heli3dof.model.params import load_parameter_set
+from heli3dof.sim.master import Loop, Result, run_loop
+from heli3dof.sim.monolithic import ScipyPlant
+from heli3dof.sim.plant import FMUPlant, resolve_fmu
 
 P = load_parameter_set("nominal")
 ONSET = 2.0  # s: the wind torque step, after the loop has settled at hover

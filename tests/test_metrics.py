@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from heli3dof.master import COLUMN, SIGNALS, Result
-from heli3dof.metrics import SETTLING_BAND, compute_metrics, disturbance_onset, settling_time
+from heli3dof.sim.master import COLUMN, SIGNALS, Result
+from heli3dof.sim.metrics import SETTLING_BAND, compute_metrics, disturbance_onset, settling_time
 
 TS = 0.01
 

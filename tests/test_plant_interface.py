@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from heli3dof.errors import FMUError
-from heli3dof.plant import FMUPlant
+from heli3dof.sim.plant import FMUPlant
 
 
 def variant(src: str, out: Path, edits: dict[str, str]) -> Path:

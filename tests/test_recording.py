@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import scipy.io
 
-from heli3dof.master import SIGNALS, Result, run_loop
-from heli3dof.recording import FileRecorder, SummaryRecorder
-from heli3dof.results_io import write_csv, write_mat
+from heli3dof.output.recording import FileRecorder, SummaryRecorder
+from heli3dof.output.results import write_csv, write_mat
+from heli3dof.sim.master import SIGNALS, Result, run_loop
 
 from .test_compiled import fmu, make_loop
 
@@ -64,8 +64,8 @@ def test_a_failed_run_leaves_no_partial_file(tmp_path: Path) -> None:
 
 PROBE = """
 import resource, sys
-from heli3dof.master import run_loop
-from heli3dof.recording import FileRecorder
+from heli3dof.sim.master import run_loop
+from heli3dof.output.recording import FileRecorder
 sys.path.insert(0, sys.argv[3])
 from tests.test_compiled import fmu, make_loop
 loop = make_loop(stop_time=float(sys.argv[1]))

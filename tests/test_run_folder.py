@@ -14,9 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from heli3dof import run_folder
 from heli3dof.errors import Heli3DoFError
-from heli3dof.run_folder import RECORD, replace_folder
+from heli3dof.output import run_folder
+from heli3dof.output.run_folder import RECORD, replace_folder
 
 from .test_cli import SHORT, heli3dof
 

@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from heli3dof.blocks import PRBS, Chirp, Gusts, RateLimited, Steps
+from heli3dof.blocks.control import PRBS, Chirp, Gusts, RateLimited, Steps
+from heli3dof.config.scenario import Sum, build_loop, load_scenario
 from heli3dof.errors import ConfigError
 from heli3dof.paths import ROOT, SCENARIOS
-from heli3dof.scenario import Sum, build_loop, load_scenario
 
 SHIPPED = sorted(SCENARIOS.glob("*.toml"))
 

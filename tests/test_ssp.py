@@ -13,9 +13,9 @@ from fmpy.ssp.ssd import read_ssd
 from fmpy.ssp.ssd import read_ssv as fmpy_read_ssv
 
 from heli3dof.errors import ConfigError, FMUError
-from heli3dof.params import available_sets, load_parameter_set
-from heli3dof.plant import FMUPlant, resolve_fmu
-from heli3dof.ssp import (
+from heli3dof.model.params import available_sets, load_parameter_set
+from heli3dof.model.variables import parameter_names
+from heli3dof.output.ssp import (
     add_export_ssp_arguments,
     bindings,
     export_ssp,
@@ -24,7 +24,7 @@ from heli3dof.ssp import (
     ssv_text,
     write_ssv,
 )
-from heli3dof.variables import parameter_names
+from heli3dof.sim.plant import FMUPlant, resolve_fmu
 
 NOMINAL = load_parameter_set("nominal")
 #: A set with every kind of value: awkward floats, friction, lag, the linear model, an initial state.

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from heli3dof import design_cache
-from heli3dof.design import disturbance_observer, lq_servo
-from heli3dof.linear_model import linear_model
-from heli3dof.params import load_parameter_set
+from heli3dof.controller import cache as design_cache
+from heli3dof.controller.design import disturbance_observer, lq_servo
+from heli3dof.model.linear import linear_model
+from heli3dof.model.params import load_parameter_set
 
 ROOT = Path(__file__).resolve().parents[1]
 HEAVY = ("matplotlib", "control", "scipy.signal", "scipy.optimize", "pandas", "pyarrow")

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 
+from heli3dof.config.scenario import load_scenario, scenario_from_dict
+from heli3dof.config.study import get_key, load_study, merge, parse_key, set_key
 from heli3dof.errors import ConfigError
 from heli3dof.paths import ROOT, SCENARIOS
-from heli3dof.scenario import load_scenario, scenario_from_dict
-from heli3dof.study import get_key, load_study, merge, parse_key, set_key
 
 STUDIES = sorted((SCENARIOS / "studies").glob("*.toml"))
 BASE = SCENARIOS / "paper-exact.toml"

@@ -1,0 +1,913 @@
+"""Scenario files: the one TOML schema of a closed-loop run, validated, and the run itself.
+
+`load_scenario(path)` reads and checks a file into a `Scenario` (every key documented in
+`docs/scenarios.md`); a bad file raises `ConfigError` naming the file, the dotted key (e.g.
+`observer.poles`), the value and what is allowed. Unknown keys and wrong types are refused.
+`build_loop` designs the controller from the design parameter set and builds the blocks;
+`run_scenario` runs it against the plant FMU.
+
+Design set and plant set are separate inputs: by default the design uses the plant's set with
+the plant's overrides (the paper's matched case); naming another set in `[design]` makes a
+mismatch study.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._toml import read_toml
+from ..blocks.control import (
+    COMPENSATION_MODES,
+    ENCODER_COUNTS,
+    PRBS,
+    Chirp,
+    Compensator,
+    Constant,
+    DisturbanceObserver,
+    Gusts,
+    LQServo,
+    PiecewiseLinear,
+    RateLimited,
+    Reference,
+    Saturation,
+    Sensor,
+    Signal,
+    Steps,
+)
+from ..controller.design import (
+    DEFAULT_OBSERVER_POLES,
+    DEFAULT_Q,
+    DEFAULT_R,
+    DEFAULT_SAMPLE_TIME,
+    OBSERVER_METHODS,
+    SERVO_METHODS,
+    Design,
+    disturbance_observer,
+    lq_servo,
+)
+from ..errors import ConfigError, DesignError
+from ..model.linear import linear_model
+from ..model.params import ParameterSet, available_sets, load_parameter_set
+from ..model.variables import parameter_names
+from ..sim.master import PLANT_INPUTS, PLANT_OUTPUTS, SIGNALS, Loop, Result, run_loop
+
+BUILTIN_FMUS = ("builtin", "builtin-fmi3")
+DISTURBANCE_INPUTS = ("w_d", "w_p", "w_t")
+DISTURBANCE_TYPES = ("step", "ramp", "gust", "clay")
+REFERENCE_TYPES = ("constant", "steps", "ramp")
+EXCITATION_INPUTS = ("both", "V_f", "V_b")
+EXCITATION_TYPES = ("step", "steps", "ramp", "chirp", "prbs")
+OUTPUT_FORMATS = ("csv", "mat", "parquet", "json", "png", "svg")
+DEFAULT_FORMATS = ("csv", "mat", "json", "png")
+NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+#: s: the longest controller sample time a scenario may ask for (at least 50 Hz; docs/scenarios.md).
+MAX_SAMPLE_TIME = 0.02
+#: rad: a travel reference stays within half a turn of the start (every heading is within it).
+MAX_TRAVEL_REFERENCE = math.pi
+#: The most samples (stop_time / sample_time) a run may have: 11.6 days of simulated time at 1 ms.
+MAX_SAMPLES = 10**9
+
+
+# --- the typed scenario ---------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """[plant]: the FMU and its parameters (overrides applied)."""
+
+    fmu: str                               # "builtin", "builtin-fmi3" or an absolute .fmu path
+    parameters: ParameterSet               # the plant set with `overrides` applied
+    overrides: Mapping[str, float]
+    variables: Mapping[str, str]           # contract name -> FMU variable name
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """[controller] and [design]: the LQ servo and the set it is designed from."""
+
+    design_parameters: ParameterSet        # the design set with its overrides applied
+    allow_negative_hover: bool
+    sample_time: float                     # s
+    method: str                            # riccati | lmi
+    Q: tuple[tuple[float, ...], ...]       # 8x8
+    R: tuple[tuple[float, ...], ...]       # 2x2
+    derivative_time_constant: float        # s, used without the observer
+    hold_integrators_on_stop: bool = False  # conditional integration while the arm rests on its stop
+    motors_off_at: float = math.inf         # s: the motors are cut (0 V) from this time on
+
+
+@dataclass(frozen=True)
+class ObserverSpec:
+    """[observer]: the disturbance observer."""
+
+    enabled: bool
+    method: str                            # place | kalman
+    poles: tuple[complex, ...]             # 1/s, for place
+    process_noise: tuple[float, ...] | None
+    measurement_noise: tuple[float, ...] | None
+    start_at_plant_state: bool = False     # prior: the plant's initial state (default: hover)
+
+
+@dataclass(frozen=True)
+class SignalSpec:
+    """A reference, disturbance or excitation signal; only the fields of its `type` are meaningful."""
+
+    type: str                              # constant | steps | ramp | step | gust | clay | chirp | prbs
+    value: float = 0.0                     # constant, step: the value (rad, N m or V)
+    time: float = 0.0                      # step, clay: when, s
+    times: tuple[float, ...] = ()          # steps: s
+    values: tuple[float, ...] = ()         # steps
+    initial: float = 0.0                   # steps, ramp: value before
+    start: float = 0.0                     # ramp: s
+    stop: float = math.inf                 # ramp: s
+    slope: float = 0.0                     # ramp: unit/s
+    mass: float = 0.1                      # clay: kg
+    amplitude: float = 0.0                 # gust: N m; chirp, prbs: V
+    duration: float = 1.0                  # gust, chirp, prbs: s
+    rate: float = 1.0                      # gust: gusts/s
+    seed: int = 0                          # gust, prbs
+    f0: float = 0.0                        # chirp: start frequency, Hz
+    f1: float = 1.0                        # chirp: end frequency, Hz
+    bit_time: float = 0.1                  # prbs: s per bit
+    mean: float = 0.0                      # gust: N m
+    rate_limit: float | None = None        # reference: rad/s
+
+
+@dataclass(frozen=True)
+class DisturbanceSpec:
+    """One [[disturbance]] entry: a signal on one plant torque input."""
+
+    input: str                             # w_d | w_p | w_t
+    signal: SignalSpec
+
+
+@dataclass(frozen=True)
+class ExcitationSpec:
+    """One [[excitation]] entry: a voltage signal added to one motor's command, or to both."""
+
+    input: str                             # both | V_f | V_b
+    signal: SignalSpec                     # V
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """[sensor]: encoders."""
+
+    quantise: bool
+    counts: tuple[int, int, int]
+    noise_std: tuple[float, float, float]  # rad
+    seed: int
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    """[output]: files written by `heli3dof run`."""
+
+    formats: tuple[str, ...]
+    signals: tuple[str, ...]               # always starts with "time"
+    every: int = 1                         # write every n-th sample (from `interval`, s)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario file."""
+
+    name: str
+    description: str
+    stop_time: float                       # s
+    plant: PlantSpec
+    controller: ControllerSpec
+    observer: ObserverSpec
+    compensation: str                      # exact | paper-eq14 | off
+    elevation: SignalSpec                  # reference, rad
+    travel: SignalSpec                     # reference, rad
+    disturbances: tuple[DisturbanceSpec, ...]
+    sensor: SensorSpec
+    max_angle: float                       # rad
+    max_rate: float                        # rad/s
+    output: OutputSpec
+    excitations: tuple[ExcitationSpec, ...] = ()
+    file: Path | None = field(default=None, compare=False)
+    #: the content it was validated from (the file with any `--set` changes applied)
+    data: Mapping[str, Any] = field(default_factory=dict, compare=False, repr=False)
+    #: the `--set` changes applied to the file, dotted key -> value (empty: the file as it is)
+    changes: Mapping[str, Any] = field(default_factory=dict, compare=False, repr=False)
+
+
+# --- reading one table ----------------------------------------------------------------------
+
+class _Missing:
+    def __repr__(self) -> str:
+        return "(missing)"
+
+
+MISSING: Any = _Missing()
+
+
+def _is_number(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+class _Table:
+    """One TOML table: typed getters that remember which keys were read; `done()` refuses the rest."""
+
+    def __init__(self, file: Path, prefix: str, data: object, what: str = "a table") -> None:
+        if not isinstance(data, dict):
+            raise ConfigError(file, prefix.rstrip(".") or "file", data, what)
+        self.file, self.prefix, self.data = file, prefix, data
+        self.read: list[str] = []
+
+    def key(self, name: str) -> str:
+        return self.prefix + name
+
+    def fail(self, name: str, value: object, allowed: str) -> ConfigError:
+        return ConfigError(self.file, self.key(name), value, allowed)
+
+    def has(self, name: str) -> bool:
+        return name in self.data
+
+    def tables(self, name: str, allowed: str = "") -> list[_Table]:
+        """The tables of an array of tables `[[name]]` (optional), each reading its keys as
+        `name[i].key` under this table's prefix."""
+        full = self.key(name)
+        entries = self.raw(name, [], allowed or f"an array of tables [[{full}]]")
+        if not isinstance(entries, list):
+            raise self.fail(name, entries, f"an array of tables [[{full}]] (double brackets)")
+        return [_Table(self.file, f"{full}[{i}].", entry, f"a table of key = value ([[{full}]])")
+                for i, entry in enumerate(entries)]
+
+    def raw(self, name: str, default: Any, allowed: str) -> Any:
+        self.read.append(name)
+        if name in self.data:
+            return self.data[name]
+        if default is MISSING:
+            raise self.fail(name, MISSING, f"required: {allowed}")
+        return default
+
+    def number(self, name: str, default: Any = MISSING, gt: float | None = None,
+               ge: float | None = None, unit: str = "") -> float:
+        bound = f" > {gt:g}" if gt is not None else f" >= {ge:g}" if ge is not None else ""
+        allowed = f"a finite number{bound}{(' ' + unit) if unit else ''}"
+        v = self.raw(name, default, allowed)
+        if v is default:  # a default is valid as it is (math.inf: no limit)
+            return float(v)
+        if not _is_number(v) or (gt is not None and not v > gt) or (ge is not None and not v >= ge):
+            raise self.fail(name, v, allowed)
+        return float(v)
+
+    def integer(self, name: str, default: Any = MISSING, ge: int | None = None) -> int:
+        allowed = "an integer" + (f" >= {ge}" if ge is not None else "")
+        v = self.raw(name, default, allowed)
+        if not isinstance(v, int) or isinstance(v, bool) or (ge is not None and v < ge):
+            raise self.fail(name, v, allowed)
+        return v
+
+    def boolean(self, name: str, default: Any = MISSING) -> bool:
+        v = self.raw(name, default, "true or false")
+        if not isinstance(v, bool):
+            raise self.fail(name, v, "true or false")
+        return v
+
+    def string(self, name: str, default: Any = MISSING, choices: Sequence[str] | None = None,
+               allowed: str = "a string") -> str:
+        if choices is not None:
+            allowed = "one of " + ", ".join(f"'{c}'" for c in choices)
+        v = self.raw(name, default, allowed)
+        if not isinstance(v, str) or (choices is not None and v not in choices):
+            raise self.fail(name, v, allowed)
+        return v
+
+    def numbers(self, name: str, default: Any = MISSING, length: int | None = None,
+                ge: float | None = None, gt: float | None = None, unit: str = "") -> tuple[float, ...]:
+        bound = f" > {gt:g}" if gt is not None else f" >= {ge:g}" if ge is not None else ""
+        count = f"{length} " if length is not None else ""
+        allowed = f"a list of {count}finite numbers{bound}{(' ' + unit) if unit else ''}"
+        v = self.raw(name, default, allowed)
+        if (not isinstance(v, (list, tuple)) or (length is not None and len(v) != length)
+                or not all(_is_number(x) for x in v)
+                or (ge is not None and not all(x >= ge for x in v))
+                or (gt is not None and not all(x > gt for x in v))):
+            raise self.fail(name, v, allowed)
+        return tuple(float(x) for x in v)
+
+    def table(self, name: str) -> _Table:
+        self.read.append(name)
+        return _Table(self.file, self.key(name) + ".", self.data.get(name, {}),
+                      f"a table [{self.key(name)}] of key = value")
+
+    def done(self) -> None:
+        """Refuse the keys nobody asked for."""
+        for name, value in self.data.items():
+            if name not in self.read:
+                known = ", ".join(sorted(set(self.read))) or "(none)"
+                where = f"[{self.prefix.rstrip('.')}]" if self.prefix else "the top level"
+                raise self.fail(name, value, f"a known key of {where}: {known}")
+
+
+# --- the sections ---------------------------------------------------------------------------
+
+def find_scenario(spec: str | Path) -> Path:
+    """A scenario file: the path as given if it exists, else the name of a shipped scenario
+    (`paper-exact`) or a path relative to the shipped folders (`scenarios/paper-exact.toml`,
+    so the README's examples work from any folder and from a regular install)."""
+    from ..paths import ROOT, SCENARIOS
+
+    path = Path(spec)
+    if path.exists() or path.is_absolute():
+        return path
+    for candidate in (SCENARIOS / f"{spec}.toml", ROOT / path):
+        if candidate.is_file():
+            return candidate
+    return path
+
+
+def load_scenario(path: str | Path, changes: Mapping[str, Any] | None = None) -> Scenario:
+    """Read and validate a scenario file (see docs/scenarios.md), with `changes` (dotted key ->
+    value, `heli3dof.config.overrides`) applied first and validated as part of the file."""
+    file = find_scenario(path)
+    data = read_toml(file, "scenario file (.toml)")
+    return scenario_from_dict(data, file, changes)
+
+
+def scenario_from_dict(data: Mapping[str, Any], file: Path | None = None,
+                       changes: Mapping[str, Any] | None = None) -> Scenario:
+    """Validate the content of a scenario file (a dict as `tomllib` reads it) into a `Scenario`.
+
+    `file` names the source in error messages and is the base of relative paths (without it:
+    the current folder, and `name` has no default). Used by `load_scenario` and by batch
+    studies, which build each run's scenario as a dict (see docs/batch.md). `changes` (dotted
+    key -> value) are applied first; a message about one of them says it came from `--set`."""
+    if changes:
+        from .overrides import apply, normalise_key
+
+        data = apply(data, changes, where=f"{file or '(scenario)'} --set")
+        try:
+            return replace(scenario_from_dict(data, file), changes=dict(changes))
+        except ConfigError as exc:
+            keys = {normalise_key(k) for k in changes}
+            if any(exc.key == k or exc.key.startswith(k + ".") or exc.key.startswith(k + "[")
+                   for k in keys):
+                raise ConfigError(f"{file or '(scenario)'} --set", exc.key, exc.value, exc.allowed) from None
+            raise
+    data = dict(data)
+    where: Any = file if file is not None else "(scenario)"
+    base = file.parent if file is not None else Path.cwd()
+    top = _Table(where, "", data)
+    default_name = file.stem if file is not None else MISSING
+    name = top.string("name", default_name, allowed="a name of letters, digits, '.', '_', '-'")
+    if not NAME_PATTERN.match(name):
+        hint = "" if top.has("name") else "; the default, the file name, is not one: give a name"
+        raise top.fail("name", name, f"a name of letters, digits, '.', '_', '-' (it names the output "
+                                     f"folder){hint}")
+    description = top.string("description", "")
+    stop_time = top.number("stop_time", gt=0.0, unit="s")
+    plant_table = top.table("plant")
+    plant = _plant(plant_table, base)
+    controller = _controller(top.table("design"), top.table("controller"), plant, plant_table, base,
+                             stop_time)
+    observer = _observer(top.table("observer"))
+    compensation = _compensation(top.table("compensation"), observer)
+    sim = top.table("simulation")
+    max_angle = sim.number("max_angle", math.inf, gt=0.0, unit="rad")
+    max_rate = sim.number("max_rate", 50.0, gt=0.0, unit="rad/s")
+    sim.done()
+    ref = top.table("reference")
+    elevation = _reference(ref, "elevation", stop_time, min(max_angle, math.pi / 2),
+                           "the arm's reach, vertical either way" + (
+                               "" if math.isinf(max_angle) else
+                               ", and simulation.max_angle: a run beyond it is stopped as diverged"))
+    travel = _reference(ref, "travel", stop_time, MAX_TRAVEL_REFERENCE,
+                        "half a turn either way from the start: every heading is within it")
+    ref.done()
+    disturbances = _disturbances(top, controller.sample_time)
+    excitations = _excitations(top, controller.sample_time)
+    sensor = _sensor(top.table("sensor"))
+    output = _output(top.table("output"), controller.sample_time, stop_time)
+    top.done()
+    return Scenario(name, description, stop_time, plant, controller, observer, compensation, elevation,
+                    travel, disturbances, sensor, max_angle, max_rate, output, excitations, file, data)
+
+
+def _parameter_set(t: _Table, name: str, base: Path, default: Any) -> tuple[ParameterSet, str]:
+    allowed = f"a parameter set of models/ ({', '.join(available_sets())}) or the path of a .toml file " \
+              "(relative to the scenario file)"
+    spec = t.string(name, default, allowed=allowed)
+    if spec in available_sets():
+        return load_parameter_set(spec), spec
+    path = Path(spec) if Path(spec).is_absolute() else base / spec
+    if not path.is_file():
+        raise t.fail(name, spec, allowed)
+    return load_parameter_set(path), spec
+
+
+def _overrides(t: _Table, name: str) -> dict[str, float]:
+    table = t.table(name)
+    known = parameter_names()
+    out: dict[str, float] = {}
+    for key, value in table.data.items():
+        if key not in known:
+            raise table.fail(key, value, f"a plant parameter, one of {', '.join(known)}")
+        out[key] = table.number(key)
+    return out
+
+
+def _with_overrides(t: _Table, name: str, base: ParameterSet, overrides: Mapping[str, float]) -> ParameterSet:
+    try:
+        return base.with_overrides(overrides)
+    except ConfigError as exc:  # the set's own check, reported against the scenario's key
+        raise t.fail(f"{name}.{exc.key}", exc.value, exc.allowed) from None
+
+
+def _plant(t: _Table, base: Path) -> PlantSpec:
+    fmu = t.string("fmu", "builtin", allowed="'builtin', 'builtin-fmi3' or the path of an .fmu file")
+    if fmu not in BUILTIN_FMUS:
+        path = Path(fmu) if Path(fmu).is_absolute() else base / fmu
+        if not path.is_file():
+            raise t.fail("fmu", fmu, f"'builtin', 'builtin-fmi3' or the path of an existing .fmu file "
+                                     f"relative to the scenario file (no file {path})")
+        fmu = str(path.resolve())
+    params, _ = _parameter_set(t, "parameters", base, "nominal")
+    overrides = _overrides(t, "overrides")
+    params = _with_overrides(t, "overrides", params, overrides)
+    variables = t.table("variables")
+    contract = (*PLANT_INPUTS, *PLANT_OUTPUTS, *parameter_names())
+    mapping: dict[str, str] = {}
+    for key, value in variables.data.items():
+        if key not in contract:
+            raise variables.fail(key, value, f"a name of the plant interface, one of {', '.join(contract)}")
+        mapping[key] = variables.string(key, allowed="the FMU's variable name (a string)")
+    t.done()
+    return PlantSpec(fmu, params, overrides, mapping)
+
+
+Matrix = tuple[tuple[float, ...], ...]
+
+
+def _weights(t: _Table, name: str, n: int, default: np.ndarray, definite: bool) -> Matrix:
+    kind = "positive definite" if definite else "positive semi-definite"
+    allowed = f"{n} diagonal entries {'> 0' if definite else '>= 0'}, or a {n}x{n} symmetric {kind} matrix"
+    v = t.raw(name, None, allowed)
+    if v is None:
+        return tuple(tuple(float(x) for x in row) for row in default)
+    if isinstance(v, list) and len(v) == n and all(_is_number(x) for x in v):
+        m = np.diag(np.array(v, dtype=float))
+    elif (isinstance(v, list) and len(v) == n
+          and all(isinstance(r, list) and len(r) == n and all(_is_number(x) for x in r) for r in v)):
+        m = np.array(v, dtype=float)
+    else:
+        raise t.fail(name, v, allowed)
+    scale = max(1.0, float(np.abs(m).max()))
+    if not np.allclose(m, m.T, rtol=0.0, atol=1e-12 * scale):
+        raise t.fail(name, v, allowed)
+    smallest = float(np.linalg.eigvalsh(m).min())
+    if (definite and not smallest > 0.0) or (not definite and smallest < -1e-12 * scale):
+        raise t.fail(name, v, allowed)
+    return tuple(tuple(float(x) for x in row) for row in m)
+
+
+def _controller(d: _Table, c: _Table, plant: PlantSpec, plant_table: _Table, here: Path,
+                stop_time: float) -> ControllerSpec:
+    if d.has("parameters"):
+        base, _ = _parameter_set(d, "parameters", here, MISSING)
+    else:
+        d.read.append("parameters")
+        base = plant.parameters
+    design_set = _with_overrides(d, "overrides", base, _overrides(d, "overrides"))
+    allow_negative = d.boolean("allow_negative_hover", False)
+    if not design_set.u0 > 0.0 and not allow_negative:
+        key = "parameters" if d.has("parameters") else "overrides" if d.data.get("overrides") else None
+        table, name = (d, key) if key else (plant_table, "parameters")
+        raise table.fail(name, table.data.get(name, "nominal"),
+                         f"a design set whose hover voltage (paper Eq. 2) is > 0 V; this one gives "
+                         f"u0 = {design_set.u0:.4g} V (counterweight heavier than the body). Use another "
+                         "set, or set design.allow_negative_hover = true to design for it anyway")
+    d.done()
+    ts = c.number("sample_time", DEFAULT_SAMPLE_TIME, gt=0.0, unit="s")
+    if ts > MAX_SAMPLE_TIME or ts > stop_time:
+        raise c.fail("sample_time", ts,
+                     f"a sample time > 0 s, <= {MAX_SAMPLE_TIME:g} s and <= stop_time ({stop_time:g} s): "
+                     "sampled slower than 50 Hz the loop no longer follows its design (the fastest "
+                     "default observer pole, 14 1/s, gets fewer than 3.5 samples per time constant; "
+                     "docs/scenarios.md)")
+    steps = round(stop_time / ts)
+    if steps > MAX_SAMPLES:
+        raise ConfigError(c.file, "stop_time", stop_time,
+                          f"at most {MAX_SAMPLES:.0e} samples of controller.sample_time ({ts:g} s), i.e. "
+                          f"stop_time <= {MAX_SAMPLES * ts:g} s (at about 1 µs a sample, a quarter of an "
+                          "hour of computing)")
+    if abs(steps * ts - stop_time) > 1e-9 * stop_time:
+        below, above = math.floor(stop_time / ts) * ts, math.ceil(stop_time / ts) * ts
+        raise ConfigError(c.file, "stop_time", stop_time,
+                          f"a multiple of controller.sample_time ({ts:g} s), as the run records the samples "
+                          f"0, Ts, ..., stop_time: e.g. {below:.12g} or {above:.12g}")
+    method = c.string("method", "riccati", choices=SERVO_METHODS)
+    Q = _weights(c, "Q", 8, DEFAULT_Q, definite=False)
+    R = _weights(c, "R", 2, DEFAULT_R, definite=True)
+    tau = c.number("derivative_time_constant", 0.01, gt=0.0, unit="s")
+    hold = c.boolean("hold_integrators_on_stop", False)
+    off = c.number("motors_off_at", math.inf, ge=0.0, unit="s")
+    c.done()
+    return ControllerSpec(design_set, allow_negative, ts, method, Q, R, tau, hold, off)
+
+
+def _poles(t: _Table) -> tuple[complex, ...]:
+    allowed = ("7 poles (1/s) with negative real parts: numbers, or [re, im] pairs for complex ones "
+               "(each with its conjugate)")
+    v = t.raw("poles", list(DEFAULT_OBSERVER_POLES), allowed)
+    if not isinstance(v, list) or len(v) != 7:
+        raise t.fail("poles", v, allowed)
+    poles: list[complex] = []
+    for p in v:
+        if _is_number(p):
+            poles.append(complex(p, 0.0))
+        elif isinstance(p, list) and len(p) == 2 and all(_is_number(x) for x in p):
+            poles.append(complex(p[0], p[1]))
+        else:
+            raise t.fail("poles", v, allowed)
+    arr = np.array(poles)
+    if np.any(arr.real >= 0.0) or not np.allclose(np.sort_complex(arr), np.sort_complex(arr.conj())):
+        raise t.fail("poles", v, allowed)
+    return tuple(poles)
+
+
+def _observer(t: _Table) -> ObserverSpec:
+    enabled = t.boolean("enabled", True)
+    method = t.string("method", "place", choices=OBSERVER_METHODS)
+    poles: tuple[complex, ...] = tuple(complex(p) for p in DEFAULT_OBSERVER_POLES)
+    process = measurement = None
+    for key in ("poles", "process_noise", "measurement_noise"):
+        applies = "place" if key == "poles" else "kalman"
+        if t.has(key) and method != applies:
+            other = ("the Kalman gain follows from process_noise and measurement_noise" if applies == "place"
+                     else "the placed poles are given by poles")
+            raise t.fail(key, t.data[key], f"no '{key}' with observer.method = '{method}': it applies to "
+                                          f"method = '{applies}' only ({other})")
+    if method == "place":
+        poles = _poles(t)
+    else:
+        if t.has("process_noise"):
+            process = t.numbers("process_noise", length=4, ge=0.0)
+        else:
+            t.read.append("process_noise")
+        if t.has("measurement_noise"):
+            measurement = t.numbers("measurement_noise", length=3, gt=0.0, unit="rad^2")
+        else:
+            t.read.append("measurement_noise")
+    start = t.boolean("start_at_plant_state", False)
+    t.done()
+    return ObserverSpec(enabled, method, poles, process, measurement, start)
+
+
+def _compensation(t: _Table, observer: ObserverSpec) -> str:
+    mode = t.string("mode", "exact" if observer.enabled else "off", choices=COMPENSATION_MODES)
+    if mode != "off" and not observer.enabled:
+        raise t.fail("mode", mode, "'off' when observer.enabled = false (compensation needs the estimate)")
+    t.done()
+    return mode
+
+
+def _times(t: _Table, name: str) -> tuple[float, ...]:
+    times = t.numbers(name, ge=0.0, unit="s")
+    if not times or any(b <= a for a, b in zip(times, times[1:], strict=False)):
+        raise t.fail(name, list(times), "a non-empty, strictly increasing list of times >= 0 s")
+    return times
+
+
+def _ramp(t: _Table) -> SignalSpec:
+    start = t.number("start", 0.0, ge=0.0, unit="s")
+    stop = t.number("stop", gt=start, unit="s") if t.has("stop") else math.inf
+    t.read.append("stop")
+    return SignalSpec("ramp", start=start, stop=stop, slope=t.number("slope", unit="per s"),
+                      initial=t.number("initial", 0.0))
+
+
+def _reference(parent: _Table, name: str, stop_time: float, limit: float, why: str) -> SignalSpec:
+    """A reference signal whose values over the run stay within ±`limit` rad (`why` says why)."""
+    if _is_number(parent.data.get(name)):
+        return _in_range(parent, name, SignalSpec("constant", value=parent.number(name)), stop_time, limit,
+                         why, "")
+    if name not in parent.data:
+        parent.read.append(name)
+        return SignalSpec("constant")
+    if not isinstance(parent.data[name], dict):
+        parent.read.append(name)
+        raise parent.fail(name, parent.data[name], "a constant (rad) or a table with type = "
+                          + " | ".join(f"'{k}'" for k in REFERENCE_TYPES))
+    t = parent.table(name)
+    kind = t.string("type", choices=REFERENCE_TYPES)
+    if kind == "constant":
+        spec = SignalSpec("constant", value=t.number("value", 0.0, unit="rad"))
+    elif kind == "steps":
+        times = _times(t, "times")
+        values = t.numbers("values", length=len(times), unit="rad (one per time)")
+        spec = SignalSpec("steps", times=times, values=values, initial=t.number("initial", 0.0, unit="rad"))
+    else:
+        spec = _ramp(t)
+    rate_limit = t.number("rate_limit", None, gt=0.0, unit="rad/s") if t.has("rate_limit") else None
+    t.read.append("rate_limit")
+    t.done()
+    return _in_range(parent, name, replace(spec, rate_limit=rate_limit), stop_time, limit, why, ".")
+
+
+def _in_range(parent: _Table, name: str, spec: SignalSpec, stop_time: float, limit: float, why: str,
+              sub: str) -> SignalSpec:
+    """`spec` if every value it takes over [0, stop_time] is within ±limit rad, else ConfigError
+    naming the key that takes it out (`sub` is "." for a signal table, "" for a bare number)."""
+    if spec.type == "constant":
+        values = [("value" if sub else "", spec.value)]
+    elif spec.type == "steps":
+        values = [("initial", spec.initial), *(("values", v) for v in spec.values)]
+    else:  # ramp: linear between start and stop, so its extremes are its two ends within the run
+        end = min(spec.stop, stop_time)
+        reached = spec.initial + spec.slope * max(0.0, end - spec.start)
+        values = [("initial", spec.initial), ("slope", reached)]
+    for key, value in values:
+        if abs(value) > limit:
+            shown = spec.slope if key == "slope" else list(spec.values) if key == "values" else value
+            reach = f" (the ramp reaches {value:.4g} rad at t = {end:g} s)" if key == "slope" else ""
+            raise parent.fail(f"{name}{sub}{key}", shown,
+                              f"{name} reference values within ±{limit:.4g} rad ({why}){reach}; angles are "
+                              f"in radians, not degrees")
+    return spec
+
+
+def _disturbances(top: _Table, ts: float) -> tuple[DisturbanceSpec, ...]:
+    out = []
+    for t in top.tables("disturbance"):
+        kind = t.string("type", choices=DISTURBANCE_TYPES)
+        channel = t.string("input", "w_d", choices=DISTURBANCE_INPUTS)
+        if kind == "step":
+            spec = SignalSpec("step", time=t.number("time", ge=0.0, unit="s"),
+                              value=t.number("value", unit="N.m"))
+        elif kind == "ramp":
+            spec = _ramp(t)
+        elif kind == "gust":
+            rate = t.number("rate", gt=0.0, unit="gusts/s")
+            if rate > 1.0 / ts:
+                raise t.fail("rate", rate, f"a rate > 0 and <= 1 / controller.sample_time ({1.0 / ts:g} "
+                                           "gusts/s): at most one gust starting per sample on average")
+            spec = SignalSpec("gust", amplitude=t.number("amplitude", ge=0.0, unit="N.m"),
+                              duration=t.number("duration", gt=0.0, unit="s"), rate=rate,
+                              seed=t.integer("seed", 0, ge=0), mean=t.number("mean", 0.0, unit="N.m"))
+        else:
+            if channel != "w_d":
+                raise t.fail("input", channel, "'w_d' for a clay mass (it loads the elevation axis)")
+            spec = SignalSpec("clay", time=t.number("time", ge=0.0, unit="s"),
+                              mass=t.number("mass", 0.1, gt=0.0, unit="kg"))
+        t.done()
+        out.append(DisturbanceSpec(channel, spec))
+    return tuple(out)
+
+
+def _excitations(top: _Table, ts: float) -> tuple[ExcitationSpec, ...]:
+    nyquist = 0.5 / ts
+    out = []
+    for t in top.tables("excitation"):
+        kind = t.string("type", choices=EXCITATION_TYPES)
+        channel = t.string("input", "both", choices=EXCITATION_INPUTS)
+        if kind == "step":
+            spec = SignalSpec("step", time=t.number("time", ge=0.0, unit="s"),
+                              value=t.number("value", unit="V"))
+        elif kind == "steps":
+            times = _times(t, "times")
+            values = t.numbers("values", length=len(times), unit="V (one per time)")
+            spec = SignalSpec("steps", times=times, values=values, initial=t.number("initial", 0.0, unit="V"))
+        elif kind == "ramp":
+            spec = _ramp(t)
+        elif kind == "chirp":
+            f0, f1 = t.number("f0", ge=0.0, unit="Hz"), t.number("f1", gt=0.0, unit="Hz")
+            for key, f in (("f0", f0), ("f1", f1)):
+                if f > nyquist:
+                    raise t.fail(key, f, f"a frequency <= {nyquist:g} Hz, the Nyquist frequency 1 / (2 "
+                                         "controller.sample_time): a faster chirp aliases")
+            spec = SignalSpec("chirp", amplitude=t.number("amplitude", ge=0.0, unit="V"), f0=f0, f1=f1,
+                              start=t.number("start", 0.0, ge=0.0, unit="s"),
+                              duration=t.number("duration", gt=0.0, unit="s"))
+        else:
+            bit_time = t.number("bit_time", gt=0.0, unit="s")
+            if bit_time < ts * (1.0 - 1e-9):
+                raise t.fail("bit_time", bit_time, f"a bit time >= controller.sample_time ({ts:g} s): "
+                                                   "the voltage is held over each sample, a shorter bit is "
+                                                   "not seen")
+            spec = SignalSpec("prbs", amplitude=t.number("amplitude", ge=0.0, unit="V"), bit_time=bit_time,
+                              start=t.number("start", 0.0, ge=0.0, unit="s"),
+                              duration=t.number("duration", gt=0.0, unit="s"),
+                              seed=t.integer("seed", 0, ge=0))
+        t.done()
+        out.append(ExcitationSpec(channel, spec))
+    return tuple(out)
+
+
+def _sensor(t: _Table) -> SensorSpec:
+    quantise = t.boolean("quantise", True)
+    allowed = "3 positive integers (counts per revolution: elevation, pitch, travel)"
+    counts = t.raw("counts", list(ENCODER_COUNTS), allowed)
+    if (not isinstance(counts, list) or len(counts) != 3
+            or not all(isinstance(c, int) and not isinstance(c, bool) and c > 0 for c in counts)):
+        raise t.fail("counts", counts, allowed)
+    if _is_number(t.data.get("noise_std")):
+        std = t.number("noise_std", ge=0.0, unit="rad")
+        noise = (std, std, std)
+    else:
+        a, b, c = t.numbers("noise_std", [0.0, 0.0, 0.0], length=3, ge=0.0, unit="rad")
+        noise = (a, b, c)
+    seed = t.integer("seed", 0, ge=0)
+    t.done()
+    return SensorSpec(quantise, (counts[0], counts[1], counts[2]), noise, seed)
+
+
+def _output(t: _Table, sample_time: float, stop_time: float) -> OutputSpec:
+    allowed = "a list of formats from " + ", ".join(f"'{f}'" for f in OUTPUT_FORMATS)
+    formats = t.raw("formats", list(DEFAULT_FORMATS), allowed)
+    if not isinstance(formats, list) or not all(isinstance(f, str) and f in OUTPUT_FORMATS for f in formats):
+        raise t.fail("formats", formats, allowed)
+    allowed = "'all' or a list of signal names from " + ", ".join(SIGNALS)
+    signals = t.raw("signals", "all", allowed)
+    if signals == "all":
+        names = tuple(SIGNALS)
+    elif isinstance(signals, list) and all(isinstance(s, str) and s in SIGNALS for s in signals):
+        names = ("time", *(s for s in dict.fromkeys(signals) if s != "time"))
+    else:
+        raise t.fail("signals", signals, allowed)
+    every = 1
+    if t.has("interval"):
+        interval = t.number("interval", gt=0.0, unit="s")
+        every = round(interval / sample_time)
+        if every < 1 or abs(every * sample_time - interval) > 1e-9 * interval or interval > stop_time:
+            raise t.fail("interval", interval, f"a multiple of controller.sample_time ({sample_time:g} s), "
+                                               f"<= stop_time ({stop_time:g} s)")
+    t.read.append("interval")
+    t.done()
+    return OutputSpec(tuple(dict.fromkeys(formats)), names, every)
+
+
+# --- building and running -------------------------------------------------------------------
+
+class Sum(Signal):
+    """The sum of several signals (several disturbances or excitations on one input)."""
+
+    def __init__(self, parts: Sequence[Signal]) -> None:
+        self.parts = list(parts)
+
+    def step(self, t: float) -> float:
+        return sum((p.step(t) for p in self.parts), 0.0)
+
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        out = np.zeros(np.shape(t))
+        for p in self.parts:
+            out = out + p.sample(t)
+        return out
+
+    def sampler(self) -> Callable[[np.ndarray], np.ndarray]:
+        """`sample` chunk by chunk (see `Signal.sampler`)."""
+        parts = [p.sampler() for p in self.parts]
+
+        def chunk(t: np.ndarray) -> np.ndarray:
+            out = np.zeros(np.shape(t))
+            for part in parts:
+                out = out + part(t)
+            return out
+
+        return chunk
+
+    def reset(self) -> None:
+        for p in self.parts:
+            p.reset()
+
+    @property
+    def state(self) -> np.ndarray:
+        return np.concatenate([np.zeros(0), *(p.state for p in self.parts)])
+
+
+def signal(spec: SignalSpec, stop_time: float, plant: ParameterSet | None = None) -> Signal:
+    """The block of a signal spec; a clay mass needs the plant's g and L_a."""
+    s: Signal
+    if spec.type == "constant":
+        s = Constant(spec.value)
+    elif spec.type == "steps":
+        s = Steps(spec.times, spec.values, spec.initial)
+    elif spec.type == "step":
+        s = Steps([spec.time], [spec.value])
+    elif spec.type == "ramp":  # without a stop it rises to the end of the run
+        stop = spec.stop if math.isfinite(spec.stop) else max(stop_time, spec.start + 1.0)
+        end = spec.initial + spec.slope * (stop - spec.start)
+        s = PiecewiseLinear([spec.start, stop], [spec.initial, end])
+    elif spec.type == "chirp":
+        s = Chirp(spec.amplitude, spec.f0, spec.f1, spec.duration, spec.start)
+    elif spec.type == "prbs":
+        s = PRBS(spec.amplitude, spec.bit_time, spec.duration, spec.start, seed=spec.seed)
+    elif spec.type == "gust":
+        s = Gusts(spec.amplitude, spec.duration, spec.rate, stop_time, seed=spec.seed, mean=spec.mean)
+    elif spec.type == "clay":
+        if plant is None:
+            raise ValueError("a clay mass needs the plant parameter set")
+        s = Steps([spec.time], [spec.mass * plant["g"] * plant["L_a"]])
+    else:
+        raise ValueError(f"unknown signal type {spec.type!r}")
+    if spec.rate_limit is not None:
+        s = RateLimited(s, spec.rate_limit)
+    return s
+
+
+def scenario_design(scenario: Scenario) -> Design:
+    """The scenario's design: its design set (with overrides), Q, R, sample time, method and
+    observer (designed even when `observer.enabled = false`, for reports)."""
+    c, o = scenario.controller, scenario.observer
+    try:
+        model = linear_model(c.design_parameters, allow_negative_hover=c.allow_negative_hover)
+        servo = lq_servo(model, Q=np.array(c.Q), R=np.array(c.R), sample_time=c.sample_time, method=c.method)
+        observer = disturbance_observer(
+            model, sample_time=c.sample_time, method=o.method, poles=o.poles,
+            process_noise=o.process_noise, measurement_noise=o.measurement_noise)
+    except DesignError as exc:
+        raise DesignError(f"{scenario.file or scenario.name}: {exc}") from None
+    return Design(model, servo, observer, compensation=scenario.compensation if o.enabled else "off",
+                  observer_enabled=o.enabled, derivative_time_constant=c.derivative_time_constant,
+                  source=str(scenario.file or scenario.name))
+
+
+def build_loop(scenario: Scenario) -> Loop:
+    """Design the controller from the design set and build every block of the run."""
+    c = scenario.controller
+    d = scenario_design(scenario)
+    model, servo = d.model, d.servo
+    plant = scenario.plant.parameters
+    observer = None
+    if scenario.observer.enabled:  # its prior: hover, or the plant's initial state
+        prior = (np.array([plant[k] for k in ("eps0", "rho0", "lambda0", "eps_dot0", "rho_dot0",
+                                              "lambda_dot0")] + [0.0])
+                 if scenario.observer.start_at_plant_state else None)
+        observer = DisturbanceObserver(d.observer, prior)
+    s = scenario.sensor
+    disturbances: dict[str, Signal] = {}
+    for channel in DISTURBANCE_INPUTS:
+        parts = [signal(d.signal, scenario.stop_time, plant)
+                 for d in scenario.disturbances if d.input == channel]
+        if parts:
+            disturbances[channel] = parts[0] if len(parts) == 1 else Sum(parts)
+    excitation: dict[str, Signal] = {}
+    for motor in ("V_f", "V_b"):  # a "both" entry gives each motor a block of its own
+        parts = [signal(e.signal, scenario.stop_time)
+                 for e in scenario.excitations if e.input in (motor, "both")]
+        if parts:
+            excitation[motor] = parts[0] if len(parts) == 1 else Sum(parts)
+    return Loop(
+        sample_time=c.sample_time, stop_time=scenario.stop_time, u0=model.u0,
+        servo=LQServo(servo, derivative_time_constant=c.derivative_time_constant),
+        observer=observer, compensator=Compensator(model, scenario.compensation),
+        saturation=Saturation(plant["V_max"]),
+        sensor=Sensor(s.counts if s.quantise else None, noise_std=s.noise_std, seed=s.seed),
+        reference=Reference(signal(scenario.elevation, scenario.stop_time),
+                            signal(scenario.travel, scenario.stop_time)),
+        disturbances=disturbances, excitation=excitation, max_angle=scenario.max_angle,
+        max_rate=scenario.max_rate, integrator_hold_below=_hold_below(scenario),
+        motors_off_at=c.motors_off_at)
+
+
+def _hold_below(scenario: Scenario) -> float:
+    """The measured elevation (rad) at or below which the integrators hold: the design set's lower
+    stop plus one encoder count (the reading of an arm resting on it), or -inf."""
+    c = scenario.controller
+    if not c.hold_integrators_on_stop:
+        return -math.inf
+    s = scenario.sensor
+    count = 2.0 * math.pi / s.counts[0] if s.quantise else 0.0
+    return float(c.design_parameters["eps_min"]) + count
+
+
+def run_scenario(scenario: Scenario, folder: Path | None = None) -> Result:
+    """Run the scenario against its plant FMU (started at rest, motors at the plant's hover voltage).
+
+    With `folder`, the scenario's signal files (CSV, MAT, Parquet: `output.formats`, `.signals`,
+    `.interval`) are streamed into it while the run goes (`heli3dof.output.recording`), and the
+    Result keeps only what its figures need (every `output.interval`, none without figures);
+    without, the Result holds every sample. `Result.metrics` are those of every sample."""
+    from ..sim.plant import FMUPlant, resolve_fmu
+
+    loop = build_loop(scenario)
+    recorder = None
+    if folder is not None:
+        from ..output.recording import scenario_recorder
+
+        recorder = scenario_recorder(Path(folder), scenario, loop.n_samples)
+    params = scenario.plant.parameters
+    hover = [params.u0, params.u0, 0.0, 0.0, 0.0]
+    base = scenario.file.parent if scenario.file else None
+    try:
+        with FMUPlant(resolve_fmu(scenario.plant.fmu, base), params.values,
+                      variable_map=scenario.plant.variables, initial_inputs=hover) as plant:
+            result = run_loop(plant, loop, recorder)
+    except BaseException:
+        if recorder is not None:
+            recorder.abort()
+        raise
+    if plant.skipped_parameters:
+        result.notes.append(f"the plant FMU has no parameter {', '.join(plant.skipped_parameters)}: "
+                            "those values of the parameter set were not applied")
+    return result

@@ -1,0 +1,718 @@
+"""Study files: many runs of one scenario, as a TOML schema, expanded into runs with their seeds.
+
+A study (every key documented in `docs/batch.md`) is a base scenario (a scenario file, or an
+inline `[scenario]` table) with changes for all runs (`[set]`), sweeps (`[matrix]`: dotted
+scenario keys with lists of values, crossed), named alternatives (`[[case]]`, one more axis)
+and a Monte Carlo block (`[monte_carlo]`: N samples per cell, per-parameter distributions, a
+root seed; by default the controller stays designed on the cell's parameters while the plant
+is drawn around them: a model-mismatch study).
+
+`load_study(path)` reads and validates a file into a `Study`; every cell of the matrix is
+validated as a scenario (`heli3dof.config.scenario.scenario_from_dict`), and a bad value is
+reported against the study key that set it: `ConfigError` naming the file, the dotted key, the
+value and what is allowed. `Study.run(i)` builds run i (cell-major: every sample of cell 0,
+then cell 1, ...) as a scenario dict with its summary inputs and seed.
+
+Seeds: Monte Carlo sample s draws from `numpy.random.SeedSequence(seed, spawn_key=(s, crc32(draw
+name)))`, so a run's numbers depend only on the root seed and its identity, never on worker
+count, backend or order; the draws of sample s are the same in every cell (common random
+numbers: cells compare on the same plants), and adding a draw leaves the others unchanged.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import re
+import zlib
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._toml import read_toml
+from ..errors import ConfigError
+from ..model.params import available_sets
+from ..model.variables import parameter_names
+from ..sim.metrics import Metrics
+from .scenario import BUILTIN_FMUS, MISSING, NAME_PATTERN, Scenario, _Table, scenario_from_dict
+
+#: Study-level name of the independently built PythonFMU plant (built on first use).
+HELIPY = "helipy"
+DISTRIBUTIONS = ("normal", "uniform")
+DESIGN_MODES = ("nominal", "matched")
+TRACE_FORMATS = ("csv", "mat")
+FIGURE_FORMATS = ("png", "svg")
+#: The most runs a study may have (docs/batch.md).
+MAX_RUNS = 10**6
+#: Metrics that figures and `[report].metrics` may name (numbers of `heli3dof.sim.metrics.Metrics`).
+METRICS = tuple(name for name in Metrics.__dataclass_fields__ if name not in ("status", "message"))
+DEFAULT_METRICS = ("elevation_dip", "settling_time")
+PATH_KEYS = ("plant.fmu", "plant.parameters", "design.parameters")
+_SEGMENT = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
+
+
+# --- the typed study ------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Axis:
+    """One sweep: a scenario key and its values (a case axis: `key = "case"`, partial scenarios)."""
+
+    key: str
+    values: tuple[Any, ...]          # as applied (paths made absolute)
+    labels: tuple[str, ...]          # cases: their names; keys: the values as text
+    source: str                      # the study key that defines it, for messages
+    written: tuple[Any, ...] = ()    # the values as the study file gives them (summary columns)
+
+    @property
+    def numeric(self) -> bool:
+        return self.key != "case" and all(_is_number(v) for v in self.values)
+
+
+@dataclass(frozen=True)
+class Draw:
+    """One `[[monte_carlo.draw]]`: a random number per sample applied to its targets."""
+
+    name: str
+    parameters: tuple[str, ...]      # plant parameters
+    keys: tuple[str, ...]            # other numeric scenario keys
+    distribution: str                # normal | uniform
+    a: float                         # normal: mean; uniform: low
+    b: float                         # normal: std; uniform: high
+    relative: bool                   # value = nominal (1 + draw), else nominal + draw
+
+    @property
+    def column(self) -> str:
+        return f"draw.{self.name}"
+
+    def sample(self, root: int, sample: int) -> float:
+        rng = np.random.default_rng(np.random.SeedSequence(root, spawn_key=(sample, _crc(self.name))))
+        if self.distribution == "normal":
+            return float(rng.normal(self.a, self.b))
+        return float(rng.uniform(self.a, self.b))
+
+    def targets(self) -> list[str]:
+        return [f"plant.overrides.{p}" for p in self.parameters] + list(self.keys)
+
+
+@dataclass(frozen=True)
+class MonteCarlo:
+    """`[monte_carlo]`."""
+
+    runs: int
+    seed: int
+    design: str                      # nominal | matched
+    draws: tuple[Draw, ...]
+    reseed: tuple[str, ...]          # integer keys given a per-sample seed (sensor noise, gusts)
+
+
+@dataclass(frozen=True)
+class BatchSettings:
+    """`[batch]`: how runs are executed (never what they compute, except `record_interval`)."""
+
+    group_size: int = 16             # runs advanced in lockstep, at most
+    record_interval: float | None = None  # s; None: every sample (metrics as `heli3dof run`)
+    timeout: float = 600.0           # s per run; 0: none
+    recycle_after: int = 500         # tasks per worker process before it is replaced
+
+
+@dataclass(frozen=True)
+class OutputSettings:
+    """`[output]` of a study."""
+
+    traces: tuple[str, ...] = ()     # csv, mat: per-run signal files
+    figures: bool = True
+    figure_formats: tuple[str, ...] = ("png",)
+
+
+@dataclass(frozen=True)
+class ReportSettings:
+    """`[report]`: which figures."""
+
+    metrics: tuple[str, ...] = DEFAULT_METRICS
+    map: tuple[str, str] | None = None
+    by: str | None = None
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a study."""
+
+    index: int
+    cell: int
+    sample: int
+    run_id: str
+    data: dict[str, Any]             # the run's scenario, as a scenario file's content
+    inputs: dict[str, Any]           # summary columns: swept values, seed, draws, drawn values
+
+
+@dataclass(frozen=True)
+class Study:
+    """A validated study file."""
+
+    name: str
+    description: str
+    file: Path
+    scenario_file: Path              # the base of the scenario's relative paths and its messages
+    base: dict[str, Any]             # base scenario with [set] applied
+    axes: tuple[Axis, ...]
+    monte_carlo: MonteCarlo | None
+    batch: BatchSettings
+    output: OutputSettings
+    report: ReportSettings
+    nominals: tuple[tuple[float, ...], ...] = field(default=(), repr=False)  # per cell, per draw target
+    cell_sample_times: tuple[tuple[float, float], ...] = field(default=(), repr=False)  # (Ts, stop)
+    #: the study file's content with the `--set` changes applied, and those changes (dotted key -> value)
+    data: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    changes: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    # --- sizes and names ------------------------------------------------------------------
+    @property
+    def n_cells(self) -> int:
+        return math.prod(len(a.values) for a in self.axes)
+
+    @property
+    def n_samples(self) -> int:
+        return self.monte_carlo.runs if self.monte_carlo else 1
+
+    @property
+    def n_runs(self) -> int:
+        return self.n_cells * self.n_samples
+
+    def run_id(self, cell: int, sample: int) -> str:
+        wc, ws = max(3, len(str(self.n_cells - 1))), max(4, len(str(self.n_samples - 1)))
+        return f"c{cell:0{wc}d}-s{sample:0{ws}d}"
+
+    def input_columns(self) -> list[str]:
+        """Summary columns of a run's inputs, in order."""
+        columns = [a.key for a in self.axes]
+        if self.monte_carlo:
+            columns.append("seed")
+            columns += [d.column for d in self.monte_carlo.draws]
+            columns += [t for d in self.monte_carlo.draws for t in d.targets()]
+        return columns
+
+    def cell_values(self, cell: int) -> list[int]:
+        """Index of each axis's value in the cell (row-major: the first axis varies slowest)."""
+        out = []
+        for axis in reversed(self.axes):
+            cell, i = divmod(cell, len(axis.values))
+            out.append(i)
+        return out[::-1]
+
+    def cell_label(self, cell: int) -> str:
+        return ", ".join(f"{a.key} = {a.labels[i]}" for a, i in zip(self.axes, self.cell_values(cell),
+                                                                     strict=True)) or "the base"
+
+    # --- runs -----------------------------------------------------------------------------
+    def cell_data(self, cell: int) -> dict[str, Any]:
+        """The cell's scenario dict (before the Monte Carlo draws)."""
+        data = copy.deepcopy(self.base)
+        for axis, i in zip(self.axes, self.cell_values(cell), strict=True):
+            if axis.key == "case":
+                merge(data, axis.values[i])
+                continue
+            try:
+                set_key(data, axis.key, copy.deepcopy(axis.values[i]))
+            except KeyError as exc:
+                raise ConfigError(self.file, axis.source, list(axis.values),
+                                  f"a key that fits the scenario ({exc.args[0]})") from None
+        if self.monte_carlo and self.monte_carlo.design == "nominal":
+            pin_design(data)
+        return data
+
+    def run(self, index: int) -> RunSpec:
+        """Run `index` (0 <= index < n_runs)."""
+        if not 0 <= index < self.n_runs:
+            raise IndexError(f"run {index} of a study of {self.n_runs} runs")
+        cell, sample = divmod(index, self.n_samples)
+        data = self.cell_data(cell)
+        inputs: dict[str, Any] = {}
+        for axis, i in zip(self.axes, self.cell_values(cell), strict=True):
+            inputs[axis.key] = axis.labels[i] if axis.key == "case" else _column_value(axis.written[i])
+        mc = self.monte_carlo
+        if mc:
+            inputs["seed"] = sample_seed(mc.seed, sample)
+            for key in mc.reseed:
+                set_key(data, key, key_seed(mc.seed, sample, key))
+            nominal = iter(self.nominals[cell])
+            drawn: dict[str, float] = {}
+            for d in mc.draws:
+                x = d.sample(mc.seed, sample)
+                inputs[d.column] = x
+                for target in d.targets():
+                    base = next(nominal)
+                    value = base * (1.0 + x) if d.relative else base + x
+                    drawn[target] = value
+                    set_key(data, target, value)
+                    if mc.design == "matched" and target.startswith("plant.overrides."):
+                        set_key(data, "design.overrides." + target.rsplit(".", 1)[1], value)
+            inputs.update(drawn)
+        return RunSpec(index, cell, sample, self.run_id(cell, sample), data, inputs)
+
+    def runs(self) -> Iterator[RunSpec]:
+        for i in range(self.n_runs):
+            yield self.run(i)
+
+    def scenario(self, spec: RunSpec) -> Scenario:
+        """The validated scenario of a run (ConfigError for a drawn value out of range)."""
+        return scenario_from_dict(spec.data, self.scenario_file)
+
+    def fmus(self) -> list[tuple[str, dict[str, str], int]]:
+        """Distinct (plant.fmu, plant.variables) of the cells, with the first cell using each."""
+        seen: dict[str, tuple[str, dict[str, str], int]] = {}
+        for cell in range(self.n_cells):
+            plant = self.cell_data(cell).get("plant", {})
+            fmu, variables = plant.get("fmu", "builtin"), plant.get("variables", {})
+            key = json.dumps([fmu, variables], sort_keys=True)
+            seen.setdefault(key, (fmu, dict(variables), cell))
+        return list(seen.values())
+
+
+# --- dotted keys ----------------------------------------------------------------------------
+
+def _is_number(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _crc(text: str) -> int:
+    return zlib.crc32(text.encode())
+
+
+def sample_seed(root: int, sample: int) -> int:
+    """The seed of Monte Carlo sample `sample` (a summary column; 32 bits)."""
+    return int(np.random.SeedSequence(root, spawn_key=(sample,)).generate_state(1)[0])
+
+
+def key_seed(root: int, sample: int, key: str) -> int:
+    """The integer given to a `reseed` key in sample `sample` (32 bits)."""
+    return int(np.random.SeedSequence(root, spawn_key=(sample, _crc("reseed:" + key))).generate_state(1)[0])
+
+
+def parse_key(key: str) -> list[tuple[str, int | None]]:
+    """`disturbance[0].value` -> [("disturbance", 0), ("value", None)]; ValueError if malformed."""
+    out: list[tuple[str, int | None]] = []
+    for part in key.split("."):
+        m = _SEGMENT.match(part)
+        if not m:
+            raise ValueError(f"'{part}' is not a key name (letters, digits, '_', optionally [index])")
+        out.append((m.group(1), int(m.group(2)) if m.group(2) is not None else None))
+    return out
+
+
+def _walk(data: dict[str, Any], key: str, create: bool) -> tuple[Any, str | int]:
+    """The container holding the last segment of `key`, and the last segment's name or index."""
+    parts = parse_key(key)
+    node: Any = data
+    for n, (name, index) in enumerate(parts):
+        last = n == len(parts) - 1
+        if not isinstance(node, dict):
+            raise KeyError(f"'{'.'.join(p for p, _ in parts[:n])}' is not a table")
+        if index is None:
+            if last:
+                return node, name
+            if name not in node:
+                if not create:
+                    raise KeyError(f"no key '{name}'")
+                node[name] = {}
+            node = node[name]
+        else:
+            entries = node.get(name)
+            if not isinstance(entries, list) or index >= len(entries):
+                count = len(entries) if isinstance(entries, list) else 0
+                raise KeyError(f"the scenario has {count} [[{name}]] entries, no [{index}]")
+            if last:
+                return entries, index
+            node = entries[index]
+    raise KeyError("empty key")  # pragma: no cover - parse_key never returns nothing
+
+
+def set_key(data: dict[str, Any], key: str, value: Any) -> None:
+    """Set a dotted key (`plant.overrides.K_t`, `disturbance[0].value`), creating tables."""
+    node, last = _walk(data, key, create=True)
+    node[last] = value
+
+
+def get_key(data: dict[str, Any], key: str, default: Any = MISSING) -> Any:
+    try:
+        node, last = _walk(data, key, create=False)
+        return node[last]
+    except (KeyError, IndexError):
+        if default is MISSING:
+            raise
+        return default
+
+
+def merge(data: dict[str, Any], changes: Mapping[str, Any]) -> dict[str, Any]:
+    """Merge a partial scenario into `data`: tables merge key by key, anything else is replaced."""
+    for key, value in changes.items():
+        if isinstance(value, Mapping) and isinstance(data.get(key), dict):
+            merge(data[key], value)
+        else:
+            data[key] = copy.deepcopy(value)
+    return data
+
+
+def pin_design(data: dict[str, Any]) -> None:
+    """Make the design explicit: the plant's set and overrides as they are now, so that later
+    changes of the plant (the draws) no longer reach the controller."""
+    design = data.setdefault("design", {})
+    if not isinstance(design, dict) or "parameters" in design:
+        return
+    plant = data.get("plant", {})
+    if not isinstance(plant, dict):
+        return
+    design["parameters"] = plant.get("parameters", "nominal")
+    overrides = plant.get("overrides", {})
+    if isinstance(overrides, dict) and overrides:
+        design["overrides"] = {**overrides, **design.get("overrides", {})}
+
+
+def _column_value(v: Any) -> Any:
+    return v if isinstance(v, (int, float, str, bool)) else json.dumps(v, sort_keys=True)
+
+
+def _flatten(table: Mapping[str, Any], prefix: str = "") -> Iterator[tuple[str, Any]]:
+    """Dotted keys of a [matrix] table: nested tables (bare dotted keys) flatten, lists end a key."""
+    for key, value in table.items():
+        full = f"{prefix}{key}"
+        if isinstance(value, dict):
+            yield from _flatten(value, full + ".")
+        else:
+            yield full, value
+
+
+# --- reading --------------------------------------------------------------------------------
+
+#: Top-level keys of a study file: a `--set` key starting with one changes the study, any other
+#: key changes the base scenario of every run.
+STUDY_KEYS = ("name", "description", "base", "scenario", "set", "matrix", "case", "monte_carlo", "batch",
+              "output", "report")
+
+
+def load_study(path: str | Path, changes: Mapping[str, Any] | None = None) -> Study:
+    """Read and validate a study file (see docs/batch.md), with `changes` (dotted key -> value):
+    keys of the study schema (`monte_carlo.runs`) change the file, other keys (`stop_time`,
+    `disturbance.0.value`) change the base scenario, before [set], [matrix] and the cases."""
+    from .scenario import find_scenario
+
+    file = find_scenario(path)
+    data = read_toml(file, "study file (.toml)")
+    return study_from_dict(data, file.resolve(), changes)
+
+
+def study_from_dict(data: dict[str, Any], file: Path, given: Mapping[str, Any] | None = None) -> Study:
+    """Validate the content of a study file; `file` names it and is the base of its paths;
+    `given`: the changes of `load_study`."""
+    from .overrides import apply, normalise_key
+
+    try:
+        study_changes = {k: v for k, v in (given or {}).items()
+                         if parse_key(normalise_key(k))[0][0] in STUDY_KEYS}
+    except ValueError as exc:
+        raise ConfigError(f"{file} --set", "key", list(given or {}), f"dotted keys ({exc})") from None
+    base_changes = {k: v for k, v in (given or {}).items() if k not in study_changes}
+    if study_changes:
+        data = apply(data, study_changes, where=f"{file} --set")
+    here = file.parent
+    top = _Table(file, "", data)
+    name = top.string("name", file.stem, allowed="a name of letters, digits, '.', '_', '-'")
+    if not NAME_PATTERN.match(name):
+        raise top.fail("name", name, "a name of letters, digits, '.', '_', '-' (it names the output folder)")
+    description = top.string("description", "")
+    base, scenario_file = _base(top, file)
+    if base_changes:
+        base = apply(base, base_changes, where=f"{file} --set (base scenario)")
+    changes = top.table("set")
+    _resolve_paths(changes.data, here, file, "set.")
+    merge(base, changes.data)
+    axes = [*_matrix(top, here, file), *_cases(top, here, file)]
+    mc = _monte_carlo(top.table("monte_carlo"), axes) if top.has("monte_carlo") else None
+    if not top.has("monte_carlo"):
+        top.read.append("monte_carlo")
+    batch = _batch(top.table("batch"))
+    output = _output(top.table("output"))
+    study = Study(name, description, file, scenario_file, base, tuple(axes), mc, batch, output,
+                  _report(top.table("report"), [a.key for a in axes], mc))
+    top.done()
+    if study.n_runs > MAX_RUNS:  # every run's key and summary row is held in memory at the end
+        key, value = ("monte_carlo.runs", study.n_samples) if mc else ("matrix", f"{study.n_runs} runs")
+        raise ConfigError(file, key, value, f"a study of at most {MAX_RUNS:,} runs (cells x "
+                                            f"monte_carlo.runs; here {study.n_cells:,} cells): split it into "
+                                            "several studies")
+    study = replace(study, data=data, changes=dict(given or {}))
+    return _validate_cells(study, bool(changes.data))
+
+
+def _base(top: _Table, file: Path) -> tuple[dict[str, Any], Path]:
+    if top.has("base") and top.has("scenario"):
+        raise top.fail("scenario", "(a table)", "either `base` (a scenario file) or an inline [scenario] "
+                                                "table, not both")
+    if top.has("scenario"):
+        table = top.table("scenario")
+        if not isinstance(table.data, dict) or not table.data:
+            raise top.fail("scenario", table.data, "a table of scenario keys (docs/scenarios.md)")
+        table.read.extend(table.data)
+        return copy.deepcopy(table.data), file
+    spec = top.string("base", allowed="the path of a scenario file (relative to the study file), or an "
+                                      "inline [scenario] table")
+    path = Path(spec) if Path(spec).is_absolute() else file.parent / spec
+    if not path.is_file():
+        raise top.fail("base", spec, f"an existing scenario file relative to the study file (no file {path})")
+    return read_toml(path, "scenario file (.toml)"), path.resolve()
+
+
+def _resolve_path_value(key: str, value: Any, here: Path) -> Any:
+    """Paths given in the study are relative to the study file: make them absolute."""
+    if not isinstance(value, str) or not value or Path(value).is_absolute():
+        return value
+    if key == "plant.fmu":
+        if value in BUILTIN_FMUS:
+            return value
+        if value == HELIPY:
+            from ..fmu.third_party import ensure_python_plant
+
+            return str(ensure_python_plant())
+    elif value in available_sets():
+        return value
+    return str((here / value).resolve())
+
+
+def _resolve_paths(changes: dict[str, Any], here: Path, file: Path, prefix: str) -> None:
+    """In a partial scenario, make the path keys absolute (in place)."""
+    for key in PATH_KEYS:
+        try:
+            value = get_key(changes, key)
+        except (KeyError, IndexError):
+            continue
+        try:
+            set_key(changes, key, _resolve_path_value(key, value, here))
+        except Exception as exc:  # e.g. HeliPy cannot be built: report against the study key
+            raise ConfigError(file, prefix + key, value, f"a plant FMU that can be had ({exc})") from None
+
+
+def _matrix(top: _Table, here: Path, file: Path) -> list[Axis]:
+    table = top.table("matrix")
+    axes = []
+    for key, values in _flatten(table.data):
+        source = f"matrix.{key}"
+        table.read.append(key.split(".")[0])
+        try:
+            parse_key(key)
+        except ValueError as exc:
+            raise ConfigError(file, source, values, f"a dotted scenario key ({exc})") from None
+        if key == "case" or key in ("name", "description"):
+            raise ConfigError(file, source, values, "a scenario key other than name, description (and "
+                                                    "'case', which names the [[case]] axis)")
+        if not isinstance(values, list) or not values:
+            raise ConfigError(file, source, values, "a non-empty list of values for the key")
+        resolved = [_resolve_path_value(key, v, here) for v in values] if key in PATH_KEYS else values
+        labels = tuple(v if isinstance(v, str) else json.dumps(v, sort_keys=True) for v in values)
+        if len(set(labels)) != len(labels):
+            raise ConfigError(file, source, values, "a list of distinct values")
+        axes.append(Axis(key, tuple(resolved), labels, source, tuple(values)))
+    return axes
+
+
+def _cases(top: _Table, here: Path, file: Path) -> list[Axis]:
+    entries = top.tables("case", "an array of tables [[case]] with a name and a `set` table")
+    if not entries:
+        return []
+    names, changes = [], []
+    for i, t in enumerate(entries):
+        name = t.string("name", allowed="a name of letters, digits, '.', '_', '-'")
+        if not NAME_PATTERN.match(name) or name in names:
+            raise t.fail("name", name, "a unique name of letters, digits, '.', '_', '-'")
+        t.string("description", "")
+        s = t.table("set")
+        _resolve_paths(s.data, here, file, f"case[{i}].set.")
+        t.done()
+        names.append(name)
+        changes.append(copy.deepcopy(s.data))
+    return [Axis("case", tuple(changes), tuple(names), "case", tuple(names))]
+
+
+def _distribution(t: _Table) -> tuple[str, float, float]:
+    kind = t.string("distribution", choices=DISTRIBUTIONS)
+    if kind == "normal":
+        return kind, t.number("mean", 0.0), t.number("std", ge=0.0)
+    low = t.number("low")
+    return kind, low, t.number("high", ge=low)
+
+
+def _key_list(t: _Table, name: str, allowed: str) -> list[str]:
+    """An optional list of dotted scenario keys, each checked to parse."""
+    keys = t.raw(name, [], allowed)
+    if not isinstance(keys, list) or not all(isinstance(k, str) for k in keys):
+        raise t.fail(name, keys, allowed)
+    for key in keys:
+        try:
+            parse_key(key)
+        except ValueError as exc:
+            raise t.fail(name, keys, f"a list of dotted scenario keys ({exc})") from None
+    return keys
+
+
+def _monte_carlo(t: _Table, axes: Sequence[Axis]) -> MonteCarlo:
+    runs = t.integer("runs", ge=1)
+    seed = t.integer("seed", 0, ge=0)
+    design = t.string("design", "nominal", choices=DESIGN_MODES)
+    reseed_raw = _key_list(t, "reseed", "a list of dotted integer scenario keys (e.g. 'sensor.seed')")
+    known = [p for p in parameter_names() if p != "model"]
+    draws: list[Draw] = []
+    taken = {a.key for a in axes} | set(reseed_raw)
+    for d in t.tables("draw"):
+        name = d.string("name", allowed="a name of letters, digits, '.', '_', '-'")
+        if not NAME_PATTERN.match(name) or any(x.name == name for x in draws):
+            raise d.fail("name", name, "a unique name of letters, digits, '.', '_', '-'")
+        allowed = f"a list of plant parameters, from {', '.join(known)}"
+        params = d.raw("parameters", [], allowed)
+        if not isinstance(params, list) or not all(isinstance(p, str) and p in known for p in params):
+            raise d.fail("parameters", params, allowed)
+        keys = _key_list(d, "keys", "a list of dotted numeric scenario keys (e.g. 'disturbance[0].value')")
+        if not params and not keys:
+            raise d.fail("parameters", params, "at least one target: plant `parameters` or scenario `keys`")
+        kind, a, b = _distribution(d)
+        relative = d.boolean("relative", True)
+        d.done()
+        draw = Draw(name, tuple(params), tuple(keys), kind, a, b, relative)
+        for target in draw.targets():
+            if target in taken:
+                is_parameter = target.startswith("plant.overrides.")
+                raise d.fail("parameters" if is_parameter else "keys", params if is_parameter else keys,
+                             f"targets that no other draw, `reseed` or [matrix] key sets ({target} is "
+                             "set twice)")
+            taken.add(target)
+        draws.append(draw)
+    t.done()
+    return MonteCarlo(runs, seed, design, tuple(draws), tuple(reseed_raw))
+
+
+def _batch(t: _Table) -> BatchSettings:
+    group = t.integer("group_size", 16, ge=1)
+    if group > 256:
+        raise t.fail("group_size", group, "an integer from 1 to 256")
+    interval = t.number("record_interval", gt=0.0, unit="s") if t.has("record_interval") else None
+    t.read.append("record_interval")
+    timeout = t.number("timeout", 600.0, ge=0.0, unit="s (0: none)")
+    recycle = t.integer("recycle_after", 500, ge=1)
+    t.done()
+    return BatchSettings(group, interval, timeout, recycle)
+
+
+def _string_list(t: _Table, name: str, default: Sequence[str], choices: Sequence[str]) -> tuple[str, ...]:
+    allowed = "a list from " + ", ".join(f"'{c}'" for c in choices)
+    v = t.raw(name, list(default), allowed)
+    if not isinstance(v, list) or not all(isinstance(x, str) and x in choices for x in v):
+        raise t.fail(name, v, allowed)
+    return tuple(dict.fromkeys(v))
+
+
+def _output(t: _Table) -> OutputSettings:
+    traces = _string_list(t, "traces", (), TRACE_FORMATS)
+    figures = t.boolean("figures", True)
+    formats = _string_list(t, "figure_formats", ("png",), FIGURE_FORMATS)
+    t.done()
+    return OutputSettings(traces, figures, formats)
+
+
+def _report(t: _Table, axis_keys: Sequence[str], mc: MonteCarlo | None) -> ReportSettings:
+    metrics = _string_list(t, "metrics", DEFAULT_METRICS, METRICS)
+    columns = list(axis_keys)
+    if mc:
+        columns += [d.column for d in mc.draws] + [x for d in mc.draws for x in d.targets()]
+    allowed = "two input columns of the summary: " + (", ".join(columns) or "(the study has none)")
+    pair = t.raw("map", None, allowed)
+    if pair is not None and (not isinstance(pair, list) or len(pair) != 2 or pair[0] == pair[1]
+                             or not all(isinstance(c, str) and c in columns for c in pair)):
+        raise t.fail("map", pair, allowed)
+    allowed = "an input column of the summary: " + (", ".join(columns) or "(the study has none)")
+    by = t.raw("by", None, allowed)
+    if by is not None and (not isinstance(by, str) or by not in columns):
+        raise t.fail("by", by, allowed)
+    t.done()
+    return ReportSettings(metrics, (pair[0], pair[1]) if pair else None, by)
+
+
+# --- validating every cell ------------------------------------------------------------------
+
+def _culprit(study: Study, cell: int, key: str, has_set: bool) -> str | None:
+    """The study key that set scenario key `key` in `cell` (None: it comes from the base)."""
+    def covers(k: str) -> bool:
+        return key == k or key.startswith(k + ".") or key.startswith(k + "[") or k.startswith(key + ".")
+
+    for axis, i in zip(study.axes, study.cell_values(cell), strict=True):
+        if axis.key == "case":
+            for k, _ in _flatten(axis.values[i]):
+                if covers(k):
+                    return f"case[{i}].set.{k}"
+        elif covers(axis.key):
+            return axis.source
+    if has_set:
+        return "set"
+    return None
+
+
+def _validate_cells(study: Study, has_set: bool) -> Study:
+    """Build every cell's scenario (refusing bad ones against the study key that made them bad)
+    and record the nominal value of every draw target per cell."""
+    nominals: list[tuple[float, ...]] = []
+    times: list[tuple[float, float]] = []
+    mc = study.monte_carlo
+    for cell in range(study.n_cells):
+        data = study.cell_data(cell)
+        scenario = _check_cell(study, cell, data, has_set)
+        ts = scenario.controller.sample_time
+        times.append((ts, scenario.stop_time))
+        interval = study.batch.record_interval
+        if interval is not None:
+            every = round(interval / ts)
+            if every < 1 or abs(every * ts - interval) > 1e-9 * interval:
+                raise ConfigError(study.file, "batch.record_interval", interval,
+                                  f"a multiple of the controller sample time ({ts:g} s in "
+                                  f"{study.cell_label(cell)})")
+        values: list[float] = []
+        if mc:
+            for i, d in enumerate(mc.draws):
+                for p in d.parameters:
+                    values.append(float(scenario.plant.parameters[p]))
+                for k in d.keys:
+                    v = get_key(data, k, None)
+                    if not _is_number(v):
+                        raise ConfigError(study.file, f"monte_carlo.draw[{i}].keys", list(d.keys),
+                                          f"numeric keys of the scenario ({k} is {v!r} in "
+                                          f"{study.cell_label(cell)})")
+                    values.append(float(v))
+            for k in mc.reseed:
+                probe = copy.deepcopy(data)
+                try:
+                    set_key(probe, k, 1)
+                except KeyError as exc:
+                    raise ConfigError(study.file, "monte_carlo.reseed", list(mc.reseed),
+                                      f"integer keys of the scenario ({k}: {exc.args[0]})") from None
+                _check_cell(study, cell, probe, has_set, f"monte_carlo.reseed ({k})")
+        nominals.append(tuple(values))
+    return replace(study, nominals=tuple(nominals), cell_sample_times=tuple(times))
+
+
+def _check_cell(study: Study, cell: int, data: dict[str, Any], has_set: bool,
+                source: str | None = None) -> Scenario:
+    try:
+        return scenario_from_dict(data, study.scenario_file)
+    except ConfigError as exc:
+        if exc.key == "plant.fmu" and isinstance(exc.value, str):
+            # a missing plant FMU fails that cell's runs, not the study: check the rest of the cell
+            probe = copy.deepcopy(data)
+            set_key(probe, "plant.fmu", "builtin")
+            return _check_cell(study, cell, probe, has_set, source)
+        where = source or _culprit(study, cell, exc.key, has_set)
+        if where is None and study.axes:  # a consequence of the cell's values together (e.g. hover < 0)
+            varying = [a.source for a in study.axes if len(a.values) > 1] or [a.source for a in study.axes]
+            where = varying[0] if len(varying) == 1 else "matrix"
+        if where is None:
+            raise
+        raise ConfigError(study.file, where, exc.value,
+                          f"{exc.allowed} (scenario key '{exc.key}' in {study.cell_label(cell)})") from None

@@ -1,0 +1,192 @@
+"""The controller blocks of a `Loop` as one affine map per sample, for the master's fast path.
+
+Between the sensor's quantiser and the amplifier limit, every block of the loop is linear:
+the observer, the servo with its integrators (or its derivative filter when the observer is
+off), the compensation and the added voltage excitation. `compile_loop` composes their discrete
+matrices into one matrix `F` so that a sample costs one matrix product, whatever the number of
+runs advanced together.
+
+Per run the master keeps a working row `w` with these columns (see `Layout`)::
+
+    y(6) | counts(3) | xc(nc) | g(2) | one | V(2) | dist(3) | r(2) | exc(2) | xc'(nc) | g'(2) | cmd(2)
+    \\_ plant outputs  \\__________________ s: input of F __________________/   \\________ F s _________/
+
+- `counts`: encoder readings `floor((y + noise + q/2) / q)` (or the angles themselves without
+  quantisation, `q = 1`);
+- `xc`: controller state: the observer estimate `[x, w_d]` (nc = 7), or the derivative filter
+  `[v, y_last]` (nc = 6) when the observer is off;
+- `g`: integrators of the tracking errors; `one`: a constant 1 (carries u0);
+- `V`: the voltages applied (after the limit); `dist`: `[w_d, w_p, w_t]`; `r`: references;
+- `exc`: the scenario's voltage excitation `[V_f, V_b]`, added to `cmd` as it is (identity
+  columns of F; nothing else reads them). `dist`, `r`, `exc` are the exogenous block, known in
+  advance and copied in with one assignment per sample;
+- `xc'`, `g'`: the next state; `cmd`: motor voltages before the limit.
+
+A sample: counts, then `[xc', g', cmd] = F s`, then `V = clip(cmd)`, then `xc, g <- xc', g'`.
+The same equations as the blocks' `step` methods (`heli3dof.blocks.control`), composed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .master import Loop
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Column offsets of the working row for a controller state of size `nc`."""
+
+    nc: int
+
+    y: int = 0
+    counts: int = 6
+
+    @property
+    def xc(self) -> int:
+        return 9
+
+    @property
+    def g(self) -> int:
+        return 9 + self.nc
+
+    @property
+    def one(self) -> int:
+        return self.g + 2
+
+    @property
+    def V(self) -> int:
+        return self.one + 1
+
+    @property
+    def dist(self) -> int:
+        return self.V + 2
+
+    @property
+    def r(self) -> int:
+        return self.dist + 3
+
+    @property
+    def exc(self) -> int:
+        return self.r + 2
+
+    @property
+    def s(self) -> slice:
+        """Input of F: counts through exc."""
+        return slice(self.counts, self.exc + 2)
+
+    @property
+    def out(self) -> int:
+        """Start of F's output [xc', g', cmd]."""
+        return self.exc + 2
+
+    @property
+    def cmd(self) -> int:
+        return self.out + self.nc + 2
+
+    @property
+    def width(self) -> int:
+        return self.cmd + 2
+
+
+@dataclass(frozen=True)
+class CompiledLoop:
+    """One run's controller as the matrix F and the elementwise parts around it."""
+
+    layout: Layout
+    F: np.ndarray          # (nc + 4) x (s width)
+    q: np.ndarray          # encoder quantum per angle, rad (1.0 without quantisation)
+    quantised: bool
+    v_max: float           # V
+    u0: float              # V
+    compensation_gain: float  # V per N m (0 without observer)
+    noise_std: np.ndarray  # rad per angle
+    seed: int | None
+    observer: bool
+    derivative_a: float    # filter pole a = exp(-Ts / tau) (observer off)
+    x0: np.ndarray         # initial controller state xc (observer prior mapped back one sample)
+
+    def structure(self) -> tuple[int, bool, bool]:
+        """What runs must share to be advanced together: (nc, quantised, noisy)."""
+        return (self.layout.nc, self.quantised, bool(np.any(self.noise_std > 0)))
+
+
+def compile_loop(loop: Loop) -> CompiledLoop:
+    """Compose the loop's blocks (servo, observer or derivative filter, compensator) into F."""
+    Ts = loop.sample_time
+    sensor = loop.sensor
+    quantised = all(q > 0 for q in sensor.q)
+    q = np.array(sensor.q if quantised else (1.0, 1.0, 1.0))
+    K = np.asarray(loop.servo.design.K_d)  # 2 x 8 over [g_eps, g_lam, eps, rho, lam, deps, drho, dlam]
+    Kg, Kx = K[:, :2], K[:, 2:]
+    u0 = loop.u0
+    observer = loop.observer is not None
+    nc = 7 if observer else 6
+    L = Layout(nc)
+    s0 = L.counts  # F's columns are working-row columns minus s0
+    cols = L.exc + 2 - s0
+    F = np.zeros((nc + 4, cols))
+    c = slice(L.counts - s0, L.counts - s0 + 3)
+    xc = slice(L.xc - s0, L.xc - s0 + nc)
+    g = slice(L.g - s0, L.g - s0 + 2)
+    one, V, r = L.one - s0, slice(L.V - s0, L.V - s0 + 2), slice(L.r - s0, L.r - s0 + 2)
+    exc = slice(L.exc - s0, L.exc - s0 + 2)
+    Dq = np.diag(q)  # measured angles = Dq @ counts
+    rows_x, rows_g, rows_cmd = slice(0, nc), slice(nc, nc + 2), slice(nc + 2, nc + 4)
+    if observer:
+        assert loop.observer is not None
+        d = loop.observer.design
+        IMC = np.eye(7) - d.M @ d.C_d
+        A1, B1 = IMC @ d.Phi_d, IMC @ d.Gamma_d
+        # x' = A1 xc + B1 (V - u0) + M y
+        F[rows_x, c] = d.M @ Dq
+        F[rows_x, xc] = A1
+        F[rows_x, V] = B1
+        F[rows_x, one] = -B1.sum(axis=1) * u0
+        gain = float(loop.compensator.gain)
+        x0 = np.linalg.solve(d.Phi_d, loop.observer.state.copy())
+        a = 0.0
+        # cmd = u0 + Kg g + Kx x'[:6] + gain * x'[6] (both motors)
+        state_gain = np.hstack([Kx, np.full((2, 1), gain)])  # 2 x 7, acting on x'
+    else:
+        a = loop.servo.derivative_pole
+        b = (1.0 - a) / Ts
+        # v' = a v + b (y - y_last), y_last' = y; xc = [v (3), y_last (3)]
+        F[0:3, c] = b * Dq
+        F[0:3, xc.start:xc.start + 3] = a * np.eye(3)
+        F[0:3, xc.start + 3:xc.stop] = -b * np.eye(3)
+        F[3:6, c] = Dq
+        gain = 0.0
+        x0 = np.zeros(6)
+        # cmd = u0 + Kg g + Ky y + Kv v'
+        state_gain = np.zeros((2, 6))
+        state_gain[:, 0:3] = Kx[:, 3:6]
+        F[rows_cmd, c] += Kx[:, 0:3] @ Dq
+    # g' = g + Ts (r - [y_eps, y_lam])
+    F[rows_g, g] = np.eye(2)
+    F[rows_g, r] = Ts * np.eye(2)
+    F[rows_g, c] = -Ts * Dq[[0, 2], :]
+    # cmd in terms of s: through the new controller state, plus the direct terms
+    F[rows_cmd, :] += state_gain @ F[rows_x, :]
+    F[rows_cmd, g] += Kg
+    F[rows_cmd, one] += u0
+    F[rows_cmd, exc] += np.eye(2)  # + the excitation, before the limit
+    return CompiledLoop(
+        layout=L, F=F, q=q, quantised=quantised, v_max=float(loop.saturation.v_max), u0=u0,
+        compensation_gain=gain, noise_std=np.asarray(sensor.noise_std, dtype=float), seed=sensor.seed,
+        observer=observer, derivative_a=a, x0=x0)
+
+
+def noise_block(rng: np.random.Generator, std: np.ndarray, n: int = 4096) -> np.ndarray:
+    """The sensor's next `n` noise samples (rad), the same stream as `Sensor.step` draws."""
+    return rng.standard_normal((n, 3)) * std
+
+
+def quantum(counts: int) -> float:
+    """Encoder quantum, rad."""
+    return 2.0 * math.pi / counts

@@ -1,0 +1,422 @@
+"""The summary table of a study and its figures.
+
+`summary.csv` (and `summary.parquet` when pyarrow is installed): one row per run, in run order,
+with the columns `run`, `run_id`, `cell`, `sample`, the run's inputs (one column per swept key,
+`case`, and with Monte Carlo `seed`, `draw.<name>` and each drawn value under its scenario key),
+`status`, `message` and the metrics of `heli3dof.sim.metrics` (empty for a run that never ran).
+Numbers are written as Python's shortest round-trip repr, so the file is read back bit for bit
+and two batches that computed the same numbers write the same bytes. Nothing that depends on
+the machine (wall time, worker) is in it; that is in `batch.json` and the `parts/`.
+
+Figures (PNG/SVG, matplotlib's object API as `heli3dof.output.plots`), for the common questions:
+
+- `<metric>-vs-<key>`: a metric over a numeric swept key, one line per combination of the other
+  keys (with Monte Carlo: the median and a 10-90 % band over the samples);
+- `<metric>-by-<key>`: a metric per value of a non-numeric key (compensation mode, case),
+  grouped bars by `[report].by` (Monte Carlo: median with 10-90 % whiskers);
+- `<metric>-distribution`: histograms over the Monte Carlo samples, one per cell;
+- `map-<metric>`: the robustness map of the first metric over two inputs (`[report].map`,
+  default: the first two draws, or the first two numeric keys), one panel per value of
+  `[report].by`, on one colour scale; failed or diverged runs are marked x.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..config.study import METRICS, Study
+from ..output.results import atomic_file, atomic_write
+
+if TYPE_CHECKING:
+    from .batch import ResultStore
+
+FIXED = ("run", "run_id", "cell", "sample")
+RESULT = ("status", "message")
+MAX_SERIES = 8
+#: Rows per Parquet row group (what the writer holds at once).
+PARQUET_BLOCK = 1024
+UNITS = {"t_end": "s", "onset": "s", "peak_elevation_deviation": "rad", "peak_time": "s",
+         "elevation_dip": "rad", "settling_band": "rad", "settling_time": "s", "final_w_d_est": "N·m",
+         "final_w_d": "N·m", "peak_voltage": "V", "time_saturated": "s"}
+
+
+#: Metrics in words, for axis labels.
+METRIC_WORDS = {"peak_elevation_deviation": "peak elevation deviation", "peak_time": "time of the peak",
+                "elevation_dip": "elevation dip", "settling_band": "settling band",
+                "settling_time": "settling time",
+                "final_w_d_est": "final w_d estimate", "final_w_d": "final applied w_d",
+                "peak_voltage": "peak |motor voltage|", "time_saturated": "time at the voltage limit",
+                "t_end": "end of the run", "onset": "disturbance onset"}
+#: Scenario keys in words, with their units.
+KEY_WORDS = {"stop_time": ("stop time", "s"), "controller.sample_time": ("controller sample time", "s"),
+             "controller.method": ("LQ design method", ""), "compensation.mode": ("compensation mode", ""),
+             "observer.poles": ("observer poles", "1/s"), "observer.method": ("observer method", ""),
+             "observer.enabled": ("observer on", ""), "sensor.noise_std": ("encoder noise, std", "rad"),
+             "sensor.quantise": ("encoder quantisation", ""),
+             "reference.elevation": ("elevation reference", "rad"),
+             "reference.travel": ("travel reference", "rad"), "plant.fmu": ("plant FMU", ""),
+             "plant.parameters": ("plant parameter set", ""),
+             "design.parameters": ("design parameter set", ""),
+             "case": ("case", ""), "seed": ("Monte Carlo seed", "")}
+_INPUT_WORDS = {"w_d": "wind torque w_d", "w_p": "pitch torque w_p", "w_t": "travel torque w_t",
+                "both": "voltage excitation, both motors", "V_f": "voltage excitation, front", "V_b":
+                "voltage excitation, back"}
+_FIELD_WORDS = {"value": "size", "time": "time", "mass": "clay mass", "amplitude": "amplitude",
+                "duration": "duration", "slope": "slope", "start": "start", "stop": "stop", "rate": "rate",
+                "mean": "mean", "f0": "start frequency", "f1": "end frequency", "bit_time": "bit time"}
+_FIELD_UNITS = {"time": "s", "mass": "kg", "duration": "s", "start": "s", "stop": "s", "rate": "1/s",
+                "f0": "Hz", "f1": "Hz", "bit_time": "s"}
+
+
+def metric_label(metric: str) -> str:
+    """`elevation dip [rad]`."""
+    words = METRIC_WORDS.get(metric, metric.replace("_", " "))
+    return f"{words} [{UNITS[metric]}]" if metric in UNITS else words
+
+
+def key_label(study: Study, key: str) -> str:
+    """A summary column in words with its unit: `wind torque w_d step size [N·m]`,
+    `plant K_t [N/V]`, `drawn mass: relative change of plant M_f, M_b (0.1 = +10 %)`."""
+    from ..config.study import get_key
+    from ..model.variables import load_table
+
+    if key in KEY_WORDS:
+        words, unit = KEY_WORDS[key]
+        return f"{words} [{unit}]" if unit else words
+    units = {v.name: v.unit or "" for v in load_table()}
+    for prefix, who in (("plant.overrides.", "plant"), ("design.overrides.", "design")):
+        if key.startswith(prefix):
+            name = key[len(prefix):]
+            return f"{who} {name} [{units[name]}]" if units.get(name) else f"{who} {name}"
+    mc = study.monte_carlo
+    if mc is not None and key.startswith("draw."):
+        draw = next((d for d in mc.draws if d.column == key), None)
+        if draw is not None:
+            targets = ", ".join(t.replace("plant.overrides.", "") for t in draw.targets())
+            if draw.relative:
+                return f"drawn {draw.name}: relative change of {targets} (0.1 = +10 %)"
+            return f"drawn {draw.name}: change of {targets}"
+    for table, unit in (("disturbance", "N·m"), ("excitation", "V")):
+        if key.startswith(table + "["):
+            entry_key, _, field = key.rpartition(".")
+            entry = get_key(study.base, entry_key, {})
+            entry = entry if isinstance(entry, dict) else {}
+            channel = entry.get("input", "w_d" if table == "disturbance" else "both")
+            kind = entry.get("type", "")
+            field_unit = _FIELD_UNITS.get(field, unit)
+            words = f"{_INPUT_WORDS.get(channel, channel)} {kind} {_FIELD_WORDS.get(field, field)}"
+            return f"{' '.join(words.split())} [{field_unit}]"
+    return key
+
+
+def columns(study: Study) -> list[str]:
+    """The summary's columns, in order."""
+    return [*FIXED, *study.input_columns(), *RESULT, *METRICS]
+
+
+def _text(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ""
+    return str(v)
+
+
+def summary_rows(study: Study, keys: Sequence[str], store: ResultStore) -> Iterator[list[Any]]:
+    """The summary's rows in run order (values, None where empty)."""
+    inputs = study.input_columns()
+    for index, key in enumerate(keys):
+        cell, sample = divmod(index, study.n_samples)
+        row = store.row(key) or {"status": "missing", "message": "no result", "inputs": {}}
+        given = row.get("inputs") or {}
+        metrics = row.get("metrics") or {}
+        yield [index, study.run_id(cell, sample), cell, sample, *(given.get(c) for c in inputs),
+               row.get("status"), row.get("message", ""), *(metrics.get(m) for m in METRICS)]
+
+
+def write_summary(folder: Path, study: Study, keys: Sequence[str], store: ResultStore) -> list[Path]:
+    """`summary.csv`, and `summary.parquet` when pyarrow is there; streamed, row by row."""
+    path = Path(folder) / "summary.csv"
+    header = columns(study)
+    with atomic_file(path) as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(header)
+        for values in summary_rows(study, keys, store):
+            writer.writerow([_text(v) for v in values])
+    written = [path]
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        return written
+    written.append(_write_parquet(Path(folder) / "summary.parquet", study, keys, store, header))
+    return written
+
+
+def _arrow_types(study: Study) -> dict[str, Any]:
+    import pyarrow as pa
+
+    types: dict[str, Any] = {"run": pa.int64(), "run_id": pa.string(), "cell": pa.int64(),
+                             "sample": pa.int64(), "status": pa.string(), "message": pa.string()}
+    for axis in study.axes:
+        values = [] if axis.key == "case" else list(axis.values)
+        if values and all(isinstance(v, bool) for v in values):
+            types[axis.key] = pa.bool_()
+        elif axis.numeric and all(isinstance(v, int) for v in values):
+            types[axis.key] = pa.int64()
+        elif axis.numeric:
+            types[axis.key] = pa.float64()
+        else:
+            types[axis.key] = pa.string()
+    for name in study.input_columns():
+        types.setdefault(name, pa.int64() if name == "seed" else pa.float64())
+    for name in METRICS:
+        types[name] = pa.float64()
+    return types
+
+
+def _write_parquet(path: Path, study: Study, keys: Sequence[str], store: ResultStore,
+                   header: list[str]) -> Path:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    types = _arrow_types(study)
+    schema = pa.schema([(name, types[name]) for name in header])
+
+    def convert(name: str, v: Any) -> Any:
+        if v is None or (isinstance(v, float) and not math.isfinite(v)):
+            return None
+        t = types[name]
+        if t == pa.float64():
+            return float(v)
+        if t == pa.int64():
+            return int(v)
+        if t == pa.string():
+            return str(v)
+        return v
+
+    def write(tmp: str) -> None:
+        with pq.ParquetWriter(tmp, schema) as writer:
+            block: list[list[Any]] = []
+            for values in summary_rows(study, keys, store):
+                block.append([convert(n, v) for n, v in zip(header, values, strict=True)])
+                if len(block) == PARQUET_BLOCK:
+                    writer.write_table(_table(block, header, schema))
+                    block = []
+            if block or not keys:
+                writer.write_table(_table(block, header, schema))
+
+    atomic_write(path, write)
+    return path
+
+
+def _table(block: list[list[Any]], header: list[str], schema: Any) -> Any:
+    import pyarrow as pa
+
+    return pa.table({name: [row[i] for row in block] for i, name in enumerate(header)}, schema=schema)
+
+
+# --- reading back -------------------------------------------------------------------------------
+
+def read_summary(path: Path) -> dict[str, list[str]]:
+    """The CSV summary as columns of text."""
+    with open(path, newline="", encoding="utf-8") as f:
+        reader = csv.reader(f)
+        header = next(reader)
+        cols: dict[str, list[str]] = {name: [] for name in header}
+        for row in reader:
+            for name, v in zip(header, row, strict=True):
+                cols[name].append(v)
+    return cols
+
+
+def numbers(values: Sequence[str]) -> np.ndarray:
+    """Text to floats (empty: NaN)."""
+    return np.array([float(v) if v not in ("", "true", "false") else math.nan for v in values])
+
+
+# --- figures ------------------------------------------------------------------------------------
+
+def _suptitle(fig: Any, text: str) -> None:
+    """A figure title wrapped to the figure's width."""
+    import textwrap
+
+    fig.suptitle(textwrap.fill(text, width=max(40, int(fig.get_figwidth() * 8.5))))
+
+
+def write_figures(folder: Path, study: Study) -> list[Path]:
+    """Every figure that fits the study (see the module docstring); the paths written."""
+    import matplotlib as mpl
+    from matplotlib.figure import Figure
+
+    from ..output.plots import COLOURS, STYLE, save
+
+    data = read_summary(Path(folder) / "summary.csv")
+    if not data["run"]:
+        return []
+    ok = np.array([s == "ok" for s in data["status"]])
+    mc = study.monte_carlo is not None
+    numeric = [a.key for a in study.axes if a.numeric and len(a.values) > 1]
+    categorical = [a.key for a in study.axes if not a.numeric and len(a.values) > 1]
+    by = study.report.by if study.report.by else (categorical[0] if categorical else None)
+    written: list[Path] = []
+    formats = study.output.figure_formats
+    metrics = list(study.report.metrics)
+
+    def out(stem: str, fig: Any) -> None:
+        for fmt in formats:
+            written.append(save(fig, Path(folder) / f"{stem}.{fmt}"))
+
+    def label_of(keys: Sequence[str], i: int) -> str:
+        return ", ".join(f"{key_label(study, k)} = {data[k][i]}" for k in keys) or "all runs"
+
+    def groups(keys: Sequence[str]) -> dict[str, np.ndarray]:
+        out_: dict[str, list[int]] = {}
+        for i in range(len(data["run"])):
+            out_.setdefault(label_of(keys, i), []).append(i)
+        return {k: np.array(v) for k, v in out_.items()}
+
+    def spread(values: np.ndarray) -> tuple[float, float, float]:
+        v = values[np.isfinite(values)]
+        if v.size == 0:
+            return math.nan, math.nan, math.nan
+        return float(np.median(v)), float(np.quantile(v, 0.1)), float(np.quantile(v, 0.9))
+
+    ylabel = metric_label
+
+    def name_of(key: str) -> str:
+        return key_label(study, key)
+
+    samples = f"the {study.n_samples} Monte Carlo samples" if mc else ""
+
+    def pooled(keys: Sequence[str]) -> str:
+        """What a figure's statistic is taken over: the samples and the swept keys not shown."""
+        what = [x for x in (samples, *(name_of(k) for k in keys)) if x]
+        if not what:
+            return ""
+        stat = "median, 10-90 %" if mc else "median"
+        return f" ({stat} over {' and '.join(what)})"
+
+    with mpl.rc_context(STYLE):
+        # metric over each numeric swept key
+        for key in numeric:
+            x_all = numbers(data[key])
+            others = [a.key for a in study.axes if a.key != key and len(a.values) > 1]
+            fig = Figure(figsize=(10, 3.2 * len(metrics)), layout="constrained")
+            axes = np.atleast_1d(fig.subplots(len(metrics), 1, sharex=True))
+            for ax, metric in zip(axes, metrics, strict=True):
+                y_all = numbers(data[metric])
+                y_all[~ok] = math.nan
+                for n, (label, idx) in enumerate(list(groups(others).items())[:MAX_SERIES]):
+                    xs = np.unique(x_all[idx])
+                    stats = np.array([spread(y_all[idx][x_all[idx] == x]) for x in xs])
+                    colour = COLOURS[n % len(COLOURS)]
+                    ax.plot(xs, stats[:, 0], marker="o", ms=3.5, color=colour, label=label)
+                    if mc:
+                        ax.fill_between(xs, stats[:, 1], stats[:, 2], color=colour, alpha=0.18, lw=0)
+                ax.set_ylabel(ylabel(metric))
+            axes[0].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+            axes[-1].set_xlabel(name_of(key))
+            fixed = f"; one line per {', '.join(name_of(k) for k in others)}" if others else ""
+            _suptitle(fig, f"{study.name} (simulated): metrics over {name_of(key)}{fixed}" + pooled([]))
+            out(f"metrics-vs-{_slug(key)}", fig)
+        # metric per value of each non-numeric key
+        for key in categorical:
+            hue = by if by is not None and by != key else None
+            x_labels = list(dict.fromkeys(data[key]))
+            hues = list(dict.fromkeys(data[hue])) if hue else [""]
+            fig = Figure(figsize=(max(6.0, 0.9 * len(x_labels) * max(1, len(hues)) + 3.5),
+                                  3.0 * len(metrics)), layout="constrained")
+            axes = np.atleast_1d(fig.subplots(len(metrics), 1, sharex=True))
+            width = 0.8 / len(hues)
+            for ax, metric in zip(axes, metrics, strict=True):
+                y_all = numbers(data[metric])
+                y_all[~ok] = math.nan
+                for h, hv in enumerate(hues[:MAX_SERIES]):
+                    bars: list[tuple[float, float, float]] = []
+                    for xv in x_labels:
+                        sel = np.array([data[key][i] == xv and (not hue or data[hue][i] == hv)
+                                        for i in range(len(y_all))])
+                        bars.append(spread(y_all[sel]))
+                    s = np.array(bars)
+                    pos = np.arange(len(x_labels)) + (h - (len(hues) - 1) / 2) * width
+                    err = np.vstack([s[:, 0] - s[:, 1], s[:, 2] - s[:, 0]]) if mc else None
+                    ax.bar(pos, s[:, 0], width * 0.92, yerr=err, capsize=3 if mc else 0,
+                           color=COLOURS[h % len(COLOURS)], label=f"{name_of(hue)} = {hv}" if hue else None)
+                ax.set_ylabel(ylabel(metric))
+            if hue:
+                axes[0].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+            axes[-1].set_xticks(np.arange(len(x_labels)), x_labels)
+            axes[-1].set_xlabel(name_of(key))
+            rest = [a.key for a in study.axes if a.key not in (key, hue) and len(a.values) > 1]
+            _suptitle(fig, f"{study.name} (simulated): metrics by {name_of(key)}" + pooled(rest))
+            out(f"metrics-by-{_slug(key)}", fig)
+        # distributions over the Monte Carlo samples
+        if mc:
+            cells = groups([a.key for a in study.axes if len(a.values) > 1])
+            fig = Figure(figsize=(8, 3.0 * len(metrics)), layout="constrained")
+            axes = np.atleast_1d(fig.subplots(len(metrics), 1))
+            for ax, metric in zip(axes, metrics, strict=True):
+                y_all = numbers(data[metric])
+                finite = y_all[ok & np.isfinite(y_all)]
+                bins = np.histogram_bin_edges(finite, bins=30) if finite.size else 10
+                for n, (label, idx) in enumerate(list(cells.items())[:MAX_SERIES]):
+                    v = y_all[idx][ok[idx] & np.isfinite(y_all[idx])]
+                    failed = int((~ok[idx]).sum())
+                    extra = f" ({failed} not ok)" if failed else ""
+                    ax.hist(v, bins=bins, histtype="step", lw=1.4, color=COLOURS[n % len(COLOURS)],
+                            label=f"{label}{extra}")
+                ax.set_xlabel(ylabel(metric))
+                ax.set_ylabel("runs")
+                ax.legend(loc="best")
+            _suptitle(fig, f"{study.name} (simulated): distributions over {study.n_samples} Monte Carlo "
+                         "samples")
+            out("distributions", fig)
+        # robustness map
+        pair = study.report.map
+        if pair is None and mc and study.monte_carlo and len(study.monte_carlo.draws) >= 2:
+            pair = (study.monte_carlo.draws[0].column, study.monte_carlo.draws[1].column)
+        elif pair is None and len(numeric) >= 2:
+            pair = (numeric[0], numeric[1])
+        if pair is not None:
+            metric = metrics[0]
+            x_all, y_all, z_all = numbers(data[pair[0]]), numbers(data[pair[1]]), numbers(data[metric])
+            panels = list(dict.fromkeys(data[by])) if by and by not in pair else [None]
+            finite = z_all[ok & np.isfinite(z_all)]
+            vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+            fig = Figure(figsize=(4.6 * len(panels) + 1.2, 4.4), layout="constrained")
+            axes = np.atleast_1d(fig.subplots(1, len(panels), sharex=True, sharey=True))
+            mappable = None
+            for ax, panel in zip(axes, panels, strict=True):
+                sel = (np.ones(len(z_all), bool) if panel is None or by is None
+                       else np.array([v == panel for v in data[by]]))
+                good, bad = sel & ok & np.isfinite(z_all), sel & ~(ok & np.isfinite(z_all))
+                mappable = ax.scatter(x_all[good], y_all[good], c=z_all[good], cmap="viridis", vmin=vmin,
+                                      vmax=vmax, s=22 if mc else 90, marker="o" if mc else "s")
+                if bad.any():
+                    ax.scatter(x_all[bad], y_all[bad], marker="x", color="#d62728", s=30,
+                               label=f"not ok ({int(bad.sum())})")
+                    ax.legend(loc="upper right")
+                ax.set_title(f"{name_of(by)} = {panel}" if panel is not None and by else ylabel(metric))
+            fig.supxlabel(name_of(pair[0]), fontsize=10)
+            axes[0].set_ylabel(name_of(pair[1]))
+            if mappable is not None:
+                fig.colorbar(mappable, ax=list(axes), label=ylabel(metric))
+            hidden = [a.key for a in study.axes if a.key not in (*pair, by) and len(a.values) > 1]
+            mixed = " and ".join(name_of(k) for k in hidden)
+            note = f" (each point one run; {mixed} mixed)" if hidden else ""
+            _suptitle(fig, f"{study.name} (simulated): {ylabel(metric)} over {name_of(pair[0])} x "
+                         f"{name_of(pair[1])}{note}")
+            out(f"map-{_slug(metric)}", fig)
+    return written
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "-" for c in text).strip("-")
