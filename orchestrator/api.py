@@ -127,7 +127,7 @@ class Result:
 def run(scenario: ScenarioLike, set: Mapping[str, Any] | None = None) -> Result:
     """Run a scenario (path, shipped name, dict or `Scenario`, with `set` changes) against its
     plant FMU (built on first use). Nothing is written; `Result.save` writes the files."""
-    from .config.scenario import run_scenario
+    from .experiment.run import run_scenario
     from .sim.metrics import compute_metrics
 
     s = load_scenario(scenario, set)
@@ -144,8 +144,8 @@ def design(source: ScenarioLike | None = None, set: Mapping[str, Any] | None = N
     parameter set (`params=` a name or .toml path, with the default weights, `method` and
     `sample_time` in s). The returned `Design` holds `K`, `K_d` (paper sign, `u = +K x_e`),
     `G`, `poles`, `margins()` and `to_ss()`."""
-    from .config.scenario import scenario_design
     from .controller.design import design as _design
+    from .experiment.build import scenario_design
 
     if source is not None and params is not None:
         raise ConfigError("heli3dof.design", "params", str(params), "either a scenario or params=, not both")

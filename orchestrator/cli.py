@@ -55,7 +55,8 @@ def _demo(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     import time
 
-    from .config.scenario import load_scenario, run_scenario
+    from .config.scenario import load_scenario
+    from .experiment.run import run_scenario
     from .output.results import write_scenario_run
     from .output.run_folder import replace_folder
 
@@ -104,8 +105,9 @@ def _assignments(args: argparse.Namespace) -> dict[str, object]:
 
 
 def _design(args: argparse.Namespace) -> None:
-    from .config.scenario import load_scenario, scenario_design
+    from .config.scenario import load_scenario
     from .controller.design import DEFAULT_SAMPLE_TIME, design, report
+    from .experiment.build import scenario_design
 
     changes = _assignments(args)
     if args.scenario is None:

@@ -15,9 +15,9 @@ from typing import Any
 
 import pytest
 
-from heli3dof.config.scenario import run_scenario
 from heli3dof.config.study import Study, load_study
 from heli3dof.errors import FMUError, Heli3DoFError
+from heli3dof.experiment.run import run_scenario
 from heli3dof.fmu.third_party import PYTHON_PLANT_VARIABLES
 from heli3dof.paths import ROOT, SCENARIOS
 from heli3dof.sim.metrics import compute_metrics

@@ -160,12 +160,12 @@ def test_out_of_memory_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPat
                                    capsys: pytest.CaptureFixture[str]):
     """A run too long for the memory (numpy's allocation error is a MemoryError) is a message."""
     from heli3dof.cli import main
-    from heli3dof.config import scenario
+    from heli3dof.experiment import run as experiment_run
 
     def too_big(*_: object) -> None:
         raise MemoryError("Unable to allocate 74.5 GiB for an array with shape (10000000001,)")
 
-    monkeypatch.setattr(scenario, "run_scenario", too_big)
+    monkeypatch.setattr(experiment_run, "run_scenario", too_big)
     _write(tmp_path, {"s.toml": SHORT})
     assert main(["run", str(tmp_path / "s.toml"), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err

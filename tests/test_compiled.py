@@ -22,8 +22,10 @@ from heli3dof.blocks.control import (
     Sensor,
     step_signal,
 )
-from heli3dof.config.scenario import Sum, build_loop, scenario_from_dict
+from heli3dof.blocks.signals import Sum
+from heli3dof.config.scenario import scenario_from_dict
 from heli3dof.controller.design import design
+from heli3dof.experiment.build import build_loop
 from heli3dof.model.params import load_parameter_set
 from heli3dof.sim.master import COLUMN, SIGNALS, Loop, run_loop, run_loops
 from heli3dof.sim.plant import FMUPlant, resolve_fmu

@@ -14,7 +14,9 @@ import re
 import numpy as np
 import pytest
 
-from heli3dof.config.scenario import build_loop, load_scenario, run_scenario
+from heli3dof.config.scenario import load_scenario
+from heli3dof.experiment.build import build_loop
+from heli3dof.experiment.run import run_scenario
 from heli3dof.model.equations import FREE, initial_state
 from heli3dof.model.params import load_parameter_set
 from heli3dof.paths import SCENARIOS

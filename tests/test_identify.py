@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 
 from heli3dof._toml import tomllib
-from heli3dof.config.scenario import load_scenario, run_scenario
+from heli3dof.config.scenario import load_scenario
 from heli3dof.errors import ConfigError, Heli3DoFError
+from heli3dof.experiment.run import run_scenario
 from heli3dof.identification.fit import GROUPS, group_scales, groups_of
 from heli3dof.identification.identify import (
     IdentificationError,

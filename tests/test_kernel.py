@@ -13,8 +13,9 @@ import pytest
 
 import heli3dof.sim.master as master
 from heli3dof.blocks.control import LQServo, Sensor
-from heli3dof.config.scenario import Scenario, build_loop, load_scenario
+from heli3dof.config.scenario import Scenario, load_scenario
 from heli3dof.config.study import load_study
+from heli3dof.experiment.build import build_loop
 from heli3dof.sim.master import COLUMN, Loop, Result, run_loop, run_loops
 from heli3dof.sim.metrics import compute_metrics
 from heli3dof.sim.plant import FMUPlant, resolve_fmu

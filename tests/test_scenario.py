@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 
 from heli3dof.blocks.control import PRBS, Chirp, Gusts, RateLimited, Steps
-from heli3dof.config.scenario import Sum, build_loop, load_scenario
+from heli3dof.blocks.signals import Sum
+from heli3dof.config.scenario import load_scenario
 from heli3dof.errors import ConfigError
+from heli3dof.experiment.build import build_loop
 from heli3dof.paths import ROOT, SCENARIOS
 
 SHIPPED = sorted(SCENARIOS.glob("*.toml"))

@@ -339,6 +339,42 @@ class Gusts(Signal):
         return w
 
 
+class Sum(Signal):
+    """The sum of several signals (several disturbances or excitations on one input)."""
+
+    def __init__(self, parts: Sequence[Signal]) -> None:
+        self.parts = list(parts)
+
+    def step(self, t: float) -> float:
+        return sum((p.step(t) for p in self.parts), 0.0)
+
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        out = np.zeros(np.shape(t))
+        for p in self.parts:
+            out = out + p.sample(t)
+        return out
+
+    def sampler(self) -> Callable[[np.ndarray], np.ndarray]:
+        """`sample` chunk by chunk (see `Signal.sampler`)."""
+        parts = [p.sampler() for p in self.parts]
+
+        def chunk(t: np.ndarray) -> np.ndarray:
+            out = np.zeros(np.shape(t))
+            for part in parts:
+                out = out + part(t)
+            return out
+
+        return chunk
+
+    def reset(self) -> None:
+        for p in self.parts:
+            p.reset()
+
+    @property
+    def state(self) -> np.ndarray:
+        return np.concatenate([np.zeros(0), *(p.state for p in self.parts)])
+
+
 class Reference:
     """The servo's references `r = [r_eps, r_lam]` (rad) from two signals."""
 

@@ -1,10 +1,9 @@
-"""Scenario files: the one TOML schema of a closed-loop run, validated, and the run itself.
+"""Scenario files: the one TOML schema of a closed-loop run, validated.
 
 `load_scenario(path)` reads and checks a file into a `Scenario` (every key documented in
 `docs/scenarios.md`); a bad file raises `ConfigError` naming the file, the dotted key (e.g.
 `observer.poles`), the value and what is allowed. Unknown keys and wrong types are refused.
-`build_loop` designs the controller from the design parameter set and builds the blocks;
-`run_scenario` runs it against the plant FMU.
+What a scenario becomes (its design, its blocks, its run) is `heli3dof.experiment`.
 
 Design set and plant set are separate inputs: by default the design uses the plant's set with
 the plant's overrides (the paper's matched case); naming another set in `[design]` makes a
@@ -15,7 +14,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -23,24 +22,8 @@ from typing import Any
 import numpy as np
 
 from .._toml import read_toml
-from ..blocks.control import (
-    COMPENSATION_MODES,
-    ENCODER_COUNTS,
-    PRBS,
-    Chirp,
-    Compensator,
-    Constant,
-    DisturbanceObserver,
-    Gusts,
-    LQServo,
-    PiecewiseLinear,
-    RateLimited,
-    Reference,
-    Saturation,
-    Sensor,
-    Signal,
-    Steps,
-)
+from ..blocks.control import COMPENSATION_MODES
+from ..blocks.signals import ENCODER_COUNTS
 from ..controller.design import (
     DEFAULT_OBSERVER_POLES,
     DEFAULT_Q,
@@ -48,15 +31,11 @@ from ..controller.design import (
     DEFAULT_SAMPLE_TIME,
     OBSERVER_METHODS,
     SERVO_METHODS,
-    Design,
-    disturbance_observer,
-    lq_servo,
 )
-from ..errors import ConfigError, DesignError
-from ..model.linear import linear_model
+from ..errors import ConfigError
 from ..model.params import ParameterSet, available_sets, load_parameter_set
 from ..model.variables import parameter_names
-from ..sim.master import PLANT_INPUTS, PLANT_OUTPUTS, SIGNALS, Loop, Result, run_loop
+from ..sim.master import PLANT_INPUTS, PLANT_OUTPUTS, SIGNALS
 
 BUILTIN_FMUS = ("builtin", "builtin-fmi3")
 DISTURBANCE_INPUTS = ("w_d", "w_p", "w_t")
@@ -745,169 +724,3 @@ def _output(t: _Table, sample_time: float, stop_time: float) -> OutputSpec:
     t.read.append("interval")
     t.done()
     return OutputSpec(tuple(dict.fromkeys(formats)), names, every)
-
-
-# --- building and running -------------------------------------------------------------------
-
-class Sum(Signal):
-    """The sum of several signals (several disturbances or excitations on one input)."""
-
-    def __init__(self, parts: Sequence[Signal]) -> None:
-        self.parts = list(parts)
-
-    def step(self, t: float) -> float:
-        return sum((p.step(t) for p in self.parts), 0.0)
-
-    def sample(self, t: np.ndarray) -> np.ndarray:
-        out = np.zeros(np.shape(t))
-        for p in self.parts:
-            out = out + p.sample(t)
-        return out
-
-    def sampler(self) -> Callable[[np.ndarray], np.ndarray]:
-        """`sample` chunk by chunk (see `Signal.sampler`)."""
-        parts = [p.sampler() for p in self.parts]
-
-        def chunk(t: np.ndarray) -> np.ndarray:
-            out = np.zeros(np.shape(t))
-            for part in parts:
-                out = out + part(t)
-            return out
-
-        return chunk
-
-    def reset(self) -> None:
-        for p in self.parts:
-            p.reset()
-
-    @property
-    def state(self) -> np.ndarray:
-        return np.concatenate([np.zeros(0), *(p.state for p in self.parts)])
-
-
-def signal(spec: SignalSpec, stop_time: float, plant: ParameterSet | None = None) -> Signal:
-    """The block of a signal spec; a clay mass needs the plant's g and L_a."""
-    s: Signal
-    if spec.type == "constant":
-        s = Constant(spec.value)
-    elif spec.type == "steps":
-        s = Steps(spec.times, spec.values, spec.initial)
-    elif spec.type == "step":
-        s = Steps([spec.time], [spec.value])
-    elif spec.type == "ramp":  # without a stop it rises to the end of the run
-        stop = spec.stop if math.isfinite(spec.stop) else max(stop_time, spec.start + 1.0)
-        end = spec.initial + spec.slope * (stop - spec.start)
-        s = PiecewiseLinear([spec.start, stop], [spec.initial, end])
-    elif spec.type == "chirp":
-        s = Chirp(spec.amplitude, spec.f0, spec.f1, spec.duration, spec.start)
-    elif spec.type == "prbs":
-        s = PRBS(spec.amplitude, spec.bit_time, spec.duration, spec.start, seed=spec.seed)
-    elif spec.type == "gust":
-        s = Gusts(spec.amplitude, spec.duration, spec.rate, stop_time, seed=spec.seed, mean=spec.mean)
-    elif spec.type == "clay":
-        if plant is None:
-            raise ValueError("a clay mass needs the plant parameter set")
-        s = Steps([spec.time], [spec.mass * plant["g"] * plant["L_a"]])
-    else:
-        raise ValueError(f"unknown signal type {spec.type!r}")
-    if spec.rate_limit is not None:
-        s = RateLimited(s, spec.rate_limit)
-    return s
-
-
-def scenario_design(scenario: Scenario) -> Design:
-    """The scenario's design: its design set (with overrides), Q, R, sample time, method and
-    observer (designed even when `observer.enabled = false`, for reports)."""
-    c, o = scenario.controller, scenario.observer
-    try:
-        model = linear_model(c.design_parameters, allow_negative_hover=c.allow_negative_hover)
-        servo = lq_servo(model, Q=np.array(c.Q), R=np.array(c.R), sample_time=c.sample_time, method=c.method)
-        observer = disturbance_observer(
-            model, sample_time=c.sample_time, method=o.method, poles=o.poles,
-            process_noise=o.process_noise, measurement_noise=o.measurement_noise)
-    except DesignError as exc:
-        raise DesignError(f"{scenario.file or scenario.name}: {exc}") from None
-    return Design(model, servo, observer, compensation=scenario.compensation if o.enabled else "off",
-                  observer_enabled=o.enabled, derivative_time_constant=c.derivative_time_constant,
-                  source=str(scenario.file or scenario.name))
-
-
-def build_loop(scenario: Scenario) -> Loop:
-    """Design the controller from the design set and build every block of the run."""
-    c = scenario.controller
-    d = scenario_design(scenario)
-    model, servo = d.model, d.servo
-    plant = scenario.plant.parameters
-    observer = None
-    if scenario.observer.enabled:  # its prior: hover, or the plant's initial state
-        prior = (np.array([plant[k] for k in ("eps0", "rho0", "lambda0", "eps_dot0", "rho_dot0",
-                                              "lambda_dot0")] + [0.0])
-                 if scenario.observer.start_at_plant_state else None)
-        observer = DisturbanceObserver(d.observer, prior)
-    s = scenario.sensor
-    disturbances: dict[str, Signal] = {}
-    for channel in DISTURBANCE_INPUTS:
-        parts = [signal(d.signal, scenario.stop_time, plant)
-                 for d in scenario.disturbances if d.input == channel]
-        if parts:
-            disturbances[channel] = parts[0] if len(parts) == 1 else Sum(parts)
-    excitation: dict[str, Signal] = {}
-    for motor in ("V_f", "V_b"):  # a "both" entry gives each motor a block of its own
-        parts = [signal(e.signal, scenario.stop_time)
-                 for e in scenario.excitations if e.input in (motor, "both")]
-        if parts:
-            excitation[motor] = parts[0] if len(parts) == 1 else Sum(parts)
-    return Loop(
-        sample_time=c.sample_time, stop_time=scenario.stop_time, u0=model.u0,
-        servo=LQServo(servo, derivative_time_constant=c.derivative_time_constant),
-        observer=observer, compensator=Compensator(model, scenario.compensation),
-        saturation=Saturation(plant["V_max"]),
-        sensor=Sensor(s.counts if s.quantise else None, noise_std=s.noise_std, seed=s.seed),
-        reference=Reference(signal(scenario.elevation, scenario.stop_time),
-                            signal(scenario.travel, scenario.stop_time)),
-        disturbances=disturbances, excitation=excitation, max_angle=scenario.max_angle,
-        max_rate=scenario.max_rate, integrator_hold_below=_hold_below(scenario),
-        motors_off_at=c.motors_off_at)
-
-
-def _hold_below(scenario: Scenario) -> float:
-    """The measured elevation (rad) at or below which the integrators hold: the design set's lower
-    stop plus one encoder count (the reading of an arm resting on it), or -inf."""
-    c = scenario.controller
-    if not c.hold_integrators_on_stop:
-        return -math.inf
-    s = scenario.sensor
-    count = 2.0 * math.pi / s.counts[0] if s.quantise else 0.0
-    return float(c.design_parameters["eps_min"]) + count
-
-
-def run_scenario(scenario: Scenario, folder: Path | None = None) -> Result:
-    """Run the scenario against its plant FMU (started at rest, motors at the plant's hover voltage).
-
-    With `folder`, the scenario's signal files (CSV, MAT, Parquet: `output.formats`, `.signals`,
-    `.interval`) are streamed into it while the run goes (`heli3dof.output.recording`), and the
-    Result keeps only what its figures need (every `output.interval`, none without figures);
-    without, the Result holds every sample. `Result.metrics` are those of every sample."""
-    from ..sim.plant import FMUPlant, resolve_fmu
-
-    loop = build_loop(scenario)
-    recorder = None
-    if folder is not None:
-        from ..output.recording import scenario_recorder
-
-        recorder = scenario_recorder(Path(folder), scenario, loop.n_samples)
-    params = scenario.plant.parameters
-    hover = [params.u0, params.u0, 0.0, 0.0, 0.0]
-    base = scenario.file.parent if scenario.file else None
-    try:
-        with FMUPlant(resolve_fmu(scenario.plant.fmu, base), params.values,
-                      variable_map=scenario.plant.variables, initial_inputs=hover) as plant:
-            result = run_loop(plant, loop, recorder)
-    except BaseException:
-        if recorder is not None:
-            recorder.abort()
-        raise
-    if plant.skipped_parameters:
-        result.notes.append(f"the plant FMU has no parameter {', '.join(plant.skipped_parameters)}: "
-                            "those values of the parameter set were not applied")
-    return result

@@ -524,7 +524,8 @@ def make_log(scenario: str | Path, out: str | Path, *, fmu: str | Path | None = 
     `overrides` on top. The controller keeps the scenario's design set (a real experiment designs
     on the prior). `seed` and `noise_std` (rad) replace the sensor's.
     """
-    from ..config.scenario import load_scenario, run_scenario
+    from ..config.scenario import load_scenario
+    from ..experiment.run import run_scenario
     from ..output.results import write_csv
 
     sc = load_scenario(scenario)

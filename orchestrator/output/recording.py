@@ -208,7 +208,7 @@ def _compressed_column(f: IO[bytes], name: str, n: int, raw: IO[bytes]) -> None:
 
 
 def scenario_recorder(folder: Path, scenario: Any, n: int) -> FileRecorder:
-    """The recorder of a scenario's run (`heli3dof.config.scenario.run_scenario`): its signal files
+    """The recorder of a scenario's run (`heli3dof.experiment.run.run_scenario`): its signal files
     into `folder`, and in memory what its figures show (every `output.interval`)."""
     from .results import scenario_title
 

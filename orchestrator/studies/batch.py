@@ -190,7 +190,7 @@ class _WorkerState(threading.local):
     def loop(self, scenario: Any) -> tuple[Any, tuple[Any, ...]]:
         """The scenario's designed blocks and their structure (what lockstep runs must share),
         built once per distinct controller and signals."""
-        from ..config.scenario import build_loop
+        from ..experiment.build import build_loop
         from ..sim.compiled import compile_loop
 
         key = _loop_key(scenario)
