@@ -61,16 +61,8 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.model_description import ModelDescription
 
 from benchmarks.plain_loop import Controller, fast_loop, user_loop
-from heli3dof.blocks.control import (
-    Compensator,
-    Constant,
-    DisturbanceObserver,
-    LQServo,
-    Reference,
-    Saturation,
-    Sensor,
-    step_signal,
-)
+from heli3dof.blocks.control import Compensator, DisturbanceObserver, LQServo, Saturation
+from heli3dof.blocks.signals import Constant, Reference, Sensor, step_signal
 from heli3dof.controller.design import Design, design
 from heli3dof.model.params import load_parameter_set
 from heli3dof.sim.compiled import compile_loop

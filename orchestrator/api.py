@@ -15,7 +15,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .config.scenario import Scenario, scenario_from_dict
-from .controller.design import DEFAULT_SAMPLE_TIME, Design
+from .controller.design import Design
+from .controller.discrete import DEFAULT_SAMPLE_TIME
 from .errors import ConfigError
 
 if TYPE_CHECKING:

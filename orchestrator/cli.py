@@ -106,7 +106,8 @@ def _assignments(args: argparse.Namespace) -> dict[str, object]:
 
 def _design(args: argparse.Namespace) -> None:
     from .config.scenario import load_scenario
-    from .controller.design import DEFAULT_SAMPLE_TIME, design, report
+    from .controller.design import design, report
+    from .controller.discrete import DEFAULT_SAMPLE_TIME
     from .experiment.build import scenario_design
 
     changes = _assignments(args)

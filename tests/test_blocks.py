@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from heli3dof.blocks import control as blocks
-from heli3dof.controller.design import disturbance_observer, lq_servo
+from heli3dof.blocks import control, signals
+from heli3dof.controller.observer import disturbance_observer
+from heli3dof.controller.servo import lq_servo
 from heli3dof.errors import DesignError
 from heli3dof.model.linear import linear_model
 from heli3dof.model.params import load_parameter_set
@@ -24,25 +25,25 @@ def model():
 # --- sensor ---------------------------------------------------------------------------------
 
 def test_encoder_quantisation_of_known_angles():
-    s = blocks.Sensor()
+    s = signals.Sensor()
     q4, q8 = 2 * math.pi / 4096, 2 * math.pi / 8192
     y = s.step(np.array([0.01, -0.01, 0.01]))
     # 0.01 / q4 = 6.52 -> 7 counts; -6.52 -> -7; 0.01 / q8 = 13.04 -> 13 counts
     np.testing.assert_allclose(y, [7 * q4, -7 * q4, 13 * q8], rtol=1e-15)
     assert y[0] == pytest.approx(0.0107379, abs=1e-7) and y[2] == pytest.approx(0.0099709, abs=1e-7)
     np.testing.assert_array_equal(s.step(np.array([0.4 * q4, 0.6 * q4, -0.6 * q8])), [0.0, q4, -q8])
-    np.testing.assert_allclose(blocks.quantise(np.array([[0.01, -0.01, 0.01]])), [[7 * q4, -7 * q4, 13 * q8]])
-    assert blocks.Sensor(counts=None).step(np.array([0.01, 0.02, 0.03])).tolist() == [0.01, 0.02, 0.03]
+    np.testing.assert_allclose(signals.quantise(np.array([[0.01, -0.01, 0.01]])), [[7 * q4, -7 * q4, 13 * q8]])
+    assert signals.Sensor(counts=None).step(np.array([0.01, 0.02, 0.03])).tolist() == [0.01, 0.02, 0.03]
 
 
 def test_sensor_noise_is_seeded_and_reset_repeats_it():
     angles = np.array([0.1, 0.2, 0.3])
-    s = blocks.Sensor(counts=None, noise_std=(1e-3, 2e-3, 0.0), seed=42)
+    s = signals.Sensor(counts=None, noise_std=(1e-3, 2e-3, 0.0), seed=42)
     first = np.array([s.step(angles).copy() for _ in range(5000)])
     s.reset()
     again = np.array([s.step(angles).copy() for _ in range(5000)])
     np.testing.assert_array_equal(first, again)
-    other = blocks.Sensor(counts=None, noise_std=(1e-3, 2e-3, 0.0), seed=43).step(angles)
+    other = signals.Sensor(counts=None, noise_std=(1e-3, 2e-3, 0.0), seed=43).step(angles)
     assert not np.array_equal(other, first[0])
     np.testing.assert_allclose(first.std(axis=0), [1e-3, 2e-3, 0.0], rtol=0.05, atol=1e-12)
     np.testing.assert_allclose(first.mean(axis=0), angles, atol=1e-4)
@@ -53,17 +54,17 @@ def test_sensor_noise_is_seeded_and_reset_repeats_it():
 
 def test_sensor_bad_input():
     with pytest.raises(DesignError, match="encoder counts"):
-        blocks.Sensor(counts=(4096, 0, 8192))
+        signals.Sensor(counts=(4096, 0, 8192))
     with pytest.raises(DesignError, match="noise_std"):
-        blocks.Sensor(noise_std=(1e-3, -1.0, 0.0))
+        signals.Sensor(noise_std=(1e-3, -1.0, 0.0))
 
 
 # --- signals --------------------------------------------------------------------------------
 
 def test_step_disturbance_timing_and_clay_torque():
-    assert blocks.CLAY_TORQUE == pytest.approx(0.1 * 9.81 * 0.66)
-    assert blocks.CLAY_TORQUE == pytest.approx(0.647, abs=5e-4)
-    d = blocks.clay_mass(time=2.0)
+    assert signals.CLAY_TORQUE == pytest.approx(0.1 * 9.81 * 0.66)
+    assert signals.CLAY_TORQUE == pytest.approx(0.647, abs=5e-4)
+    d = signals.clay_mass(time=2.0)
     assert d.step(1.999) == 0.0 and d.step(2.0) == pytest.approx(0.64746) and d.step(50.0) == d.step(2.0)
     t = np.arange(4000) * TS
     w = d.sample(t)
@@ -72,21 +73,21 @@ def test_step_disturbance_timing_and_clay_torque():
 
 
 def test_steps_and_ramp():
-    s = blocks.Steps([1.0, 3.0], [0.2, -0.1], initial=0.05)
+    s = signals.Steps([1.0, 3.0], [0.2, -0.1], initial=0.05)
     assert [s.step(x) for x in (0.0, 1.0, 2.9, 3.0, 9.0)] == [0.05, 0.2, 0.2, -0.1, -0.1]
-    r = blocks.ramp(start=1.0, stop=3.0, slope=0.5)
+    r = signals.ramp(start=1.0, stop=3.0, slope=0.5)
     t = np.array([0.0, 1.0, 2.0, 2.5, 3.0, 4.0])
     np.testing.assert_allclose(r.sample(t), [0.0, 0.0, 0.5, 0.75, 1.0, 1.0])
     np.testing.assert_allclose([r.step(x) for x in t], r.sample(t))
-    assert blocks.Constant(0.3).sample(t).tolist() == [0.3] * 6
+    assert signals.Constant(0.3).sample(t).tolist() == [0.3] * 6
     with pytest.raises(DesignError, match="strictly increasing"):
-        blocks.Steps([2.0, 1.0], [0.0, 1.0])
+        signals.Steps([2.0, 1.0], [0.0, 1.0])
 
 
 def test_rate_limiter_ramps_a_step_at_the_rate():
     # step of 1 rad at t = 0.5 s (sample 500), limited to 0.5 rad/s: 0.5 mrad more per sample
     # from sample 500 on (as a discrete rate limiter does), 1 rad reached at sample 2499
-    r = blocks.RateLimited(blocks.step_signal(0.5, 1.0), rate=0.5)
+    r = signals.RateLimited(signals.step_signal(0.5, 1.0), rate=0.5)
     k = np.arange(3001)
     t = k * TS
     expected = np.clip(0.5e-3 * (k - 499), 0.0, 1.0)
@@ -99,23 +100,23 @@ def test_rate_limiter_ramps_a_step_at_the_rate():
     r.reset()
     assert r.step(0.0) == 0.0 and r.step(0.6) == pytest.approx(0.3) and r.step(0.8) == pytest.approx(0.4)
     # going down at the same rate, from an explicit initial value
-    down = blocks.RateLimited(blocks.Constant(-1.0), rate=2.0, initial=1.0)
+    down = signals.RateLimited(signals.Constant(-1.0), rate=2.0, initial=1.0)
     np.testing.assert_allclose(down.sample(np.array([0.0, 0.25, 0.5, 1.0, 2.0])), [1.0, 0.5, 0.0, -1.0, -1.0])
 
 
 def test_reference_pairs_two_signals():
-    ref = blocks.Reference(elevation=blocks.step_signal(1.0, 0.1), travel=blocks.ramp(0.0, 2.0, 0.2))
+    ref = signals.Reference(elevation=signals.step_signal(1.0, 0.1), travel=signals.ramp(0.0, 2.0, 0.2))
     np.testing.assert_allclose(ref.step(1.5), [0.1, 0.3])
     np.testing.assert_allclose(ref.sample(np.array([0.5, 1.5])), [[0.0, 0.1], [0.1, 0.3]])
 
 
 def test_gusts_are_seeded_bounded_and_sample_equals_step():
-    g = blocks.Gusts(amplitude=0.5, duration=0.4, rate=2.0, t_end=10.0, seed=7, mean=0.1)
+    g = signals.Gusts(amplitude=0.5, duration=0.4, rate=2.0, t_end=10.0, seed=7, mean=0.1)
     t = np.arange(10000) * TS
     w = g.sample(t)
     np.testing.assert_allclose([g.step(x) for x in t[::7]], w[::7], atol=1e-12)
-    np.testing.assert_array_equal(blocks.Gusts(0.5, 0.4, 2.0, 10.0, seed=7, mean=0.1).sample(t), w)
-    assert not np.array_equal(blocks.Gusts(0.5, 0.4, 2.0, 10.0, seed=8, mean=0.1).sample(t), w)
+    np.testing.assert_array_equal(signals.Gusts(0.5, 0.4, 2.0, 10.0, seed=7, mean=0.1).sample(t), w)
+    assert not np.array_equal(signals.Gusts(0.5, 0.4, 2.0, 10.0, seed=8, mean=0.1).sample(t), w)
     assert w.min() >= 0.1 - 1e-12 and w.max() > 0.2
     assert 8 <= g.starts.size <= 35  # Poisson, mean 20
     # one gust by hand: peak a at t0 + d/2
@@ -125,7 +126,7 @@ def test_gusts_are_seeded_bounded_and_sample_equals_step():
 
 
 def test_chirp_is_a_linear_frequency_sweep_zero_outside_its_interval():
-    c = blocks.Chirp(amplitude=0.5, f0=0.2, f1=3.0, duration=10.0, start=1.0)
+    c = signals.Chirp(amplitude=0.5, f0=0.2, f1=3.0, duration=10.0, start=1.0)
     t = np.arange(12001) * TS
     v = c.sample(t)
     np.testing.assert_allclose([c.step(x) for x in t[::13]], v[::13], rtol=0, atol=1e-15)
@@ -138,51 +139,51 @@ def test_chirp_is_a_linear_frequency_sweep_zero_outside_its_interval():
     on = (t >= 1.0) & (t <= 11.0)
     crossings = np.count_nonzero(np.diff(np.sign(v[on])) != 0)
     assert abs(crossings - 2 * (0.2 + 3.0) / 2 * 10.0) <= 2  # 2 x the mean frequency x duration
-    down = blocks.Chirp(1.0, 3.0, 0.5, 2.0)  # a falling sweep is allowed
+    down = signals.Chirp(1.0, 3.0, 0.5, 2.0)  # a falling sweep is allowed
     assert down.step(0.0) == 0.0 and down.step(2.5) == 0.0
     for bad in ({"f1": 0.0}, {"f0": -1.0}, {"duration": -1.0}, {"amplitude": math.nan}):
         with pytest.raises(DesignError):
-            blocks.Chirp(**{"amplitude": 1.0, "f0": 0.1, "f1": 1.0, "duration": 1.0, **bad})
+            signals.Chirp(**{"amplitude": 1.0, "f0": 0.1, "f1": 1.0, "duration": 1.0, **bad})
 
 
 def test_prbs_is_seeded_binary_and_sample_equals_step():
-    p = blocks.PRBS(amplitude=0.2, bit_time=0.05, duration=3.0, start=0.5, seed=4)
+    p = signals.PRBS(amplitude=0.2, bit_time=0.05, duration=3.0, start=0.5, seed=4)
     t = np.arange(4001) * TS
     v = p.sample(t)
     np.testing.assert_array_equal([p.step(x) for x in t], v)
     assert (v[t < 0.5] == 0.0).all() and (v[t >= 3.5] == 0.0).all()
     assert set(np.unique(v[(t >= 0.5) & (t < 3.5)]).tolist()) == {-0.2, 0.2}
-    np.testing.assert_array_equal(blocks.PRBS(0.2, 0.05, 3.0, 0.5, seed=4).sample(t), v)
-    assert not np.array_equal(blocks.PRBS(0.2, 0.05, 3.0, 0.5, seed=5).sample(t), v)
+    np.testing.assert_array_equal(signals.PRBS(0.2, 0.05, 3.0, 0.5, seed=4).sample(t), v)
+    assert not np.array_equal(signals.PRBS(0.2, 0.05, 3.0, 0.5, seed=5).sample(t), v)
     with pytest.raises(DesignError):
-        blocks.PRBS(0.2, 0.0, 1.0)
+        signals.PRBS(0.2, 0.0, 1.0)
 
 
 # --- compensator and saturation -------------------------------------------------------------
 
 def test_compensator_volts_in_each_mode(model):
     w = 0.647
-    assert blocks.Compensator(model, "exact").step(w) == pytest.approx(w / (2 * 0.1188 * 0.66))
-    assert blocks.Compensator(model, "exact").step(w) == pytest.approx(4.126, abs=1e-3)
+    assert control.Compensator(model, "exact").step(w) == pytest.approx(w / (2 * 0.1188 * 0.66))
+    assert control.Compensator(model, "exact").step(w) == pytest.approx(4.126, abs=1e-3)
     J_e = 1.44 * 0.66**2 + 1.92 * 0.46**2
-    assert blocks.Compensator(model, "paper-eq14").step(w) == pytest.approx(w / J_e)
-    assert blocks.Compensator(model, "off").step(w) == 0.0
+    assert control.Compensator(model, "paper-eq14").step(w) == pytest.approx(w / J_e)
+    assert control.Compensator(model, "off").step(w) == 0.0
     with pytest.raises(DesignError, match="compensation mode"):
-        blocks.Compensator(model, "half")
+        control.Compensator(model, "half")
 
 
 def test_exact_compensation_cancels_the_torque(model):
     # the two motors' extra thrust torque equals w_d: B u_c + D w_d = 0 on the elevation row
-    u_c = blocks.Compensator(model, "exact").step(0.647)
+    u_c = control.Compensator(model, "exact").step(0.647)
     assert model.B[3] @ [u_c, u_c] + model.B_w[3, 0] * 0.647 == pytest.approx(0.0, abs=1e-14)
 
 
 def test_saturation_clamps():
-    s = blocks.Saturation(24.0)
+    s = control.Saturation(24.0)
     assert s.step(np.array([30.0, -30.0])).tolist() == [24.0, -24.0]
     assert s.step(np.array([4.2, -1.0])).tolist() == [4.2, -1.0]
     with pytest.raises(DesignError, match="V_max"):
-        blocks.Saturation(0.0)
+        control.Saturation(0.0)
 
 
 # --- servo and observer blocks --------------------------------------------------------------
@@ -190,7 +191,7 @@ def test_saturation_clamps():
 def test_servo_feedback_and_integrators(model):
     design = lq_servo(model, sample_time=TS)
     K = design.K_d
-    servo = blocks.LQServo(design)
+    servo = control.LQServo(design)
     r = np.array([0.2, 0.5])
     y = np.array([0.05, 0.01, 0.1])
     xh = np.array([0.05, 0.01, 0.1, 0.3, -0.2, 0.1])
@@ -205,7 +206,7 @@ def test_servo_feedback_and_integrators(model):
 
 def test_servo_filtered_derivative_without_observer(model):
     design = lq_servo(model, sample_time=TS)
-    servo = blocks.LQServo(design, derivative_time_constant=0.01)
+    servo = control.LQServo(design, derivative_time_constant=0.01)
     rates = np.array([0.2, -0.1, 0.05])
     r = np.zeros(2)
     for k in range(200):  # 20 filter time constants
@@ -222,7 +223,7 @@ def test_servo_filtered_derivative_without_observer(model):
 
 def test_observer_block_is_the_current_estimator(model):
     o = disturbance_observer(model, sample_time=TS)
-    obs = blocks.DisturbanceObserver(o)
+    obs = control.DisturbanceObserver(o)
     rng = np.random.default_rng(1)
     x_hat = np.zeros(7)
     for k in range(50):
@@ -245,10 +246,10 @@ def test_block_steps_are_cheap(model):
     """Budget check of the per-sample cost (generous, shared machines): all blocks < 60 us."""
     import time
 
-    servo = blocks.LQServo(lq_servo(model, sample_time=TS))
-    obs = blocks.DisturbanceObserver(disturbance_observer(model, sample_time=TS))
-    sensor, comp, sat = blocks.Sensor(), blocks.Compensator(model), blocks.Saturation()
-    ref, dist = blocks.Reference(blocks.step_signal(1.0, 0.1)), blocks.clay_mass(1.0)
+    servo = control.LQServo(lq_servo(model, sample_time=TS))
+    obs = control.DisturbanceObserver(disturbance_observer(model, sample_time=TS))
+    sensor, comp, sat = signals.Sensor(), control.Compensator(model), control.Saturation()
+    ref, dist = signals.Reference(signals.step_signal(1.0, 0.1)), signals.clay_mass(1.0)
     angles, u, v = np.zeros(3), np.zeros(2), np.zeros(2)
     n = 5000
     t0 = time.perf_counter()

@@ -9,20 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from heli3dof.blocks.control import (
-    Chirp,
-    Compensator,
-    Constant,
-    DisturbanceObserver,
-    Gusts,
-    LQServo,
-    RateLimited,
-    Reference,
-    Saturation,
-    Sensor,
-    step_signal,
-)
-from heli3dof.blocks.signals import Sum
+from heli3dof.blocks.control import Compensator, DisturbanceObserver, LQServo, Saturation
+from heli3dof.blocks.signals import Chirp, Constant, Gusts, RateLimited, Reference, Sensor, Sum, step_signal
 from heli3dof.config.scenario import scenario_from_dict
 from heli3dof.controller.design import design
 from heli3dof.experiment.build import build_loop

@@ -9,21 +9,17 @@ import numpy as np
 import pytest
 from scipy.linalg import expm, solve_continuous_are, solve_continuous_lyapunov, solve_discrete_lyapunov
 
-from heli3dof.blocks.control import CLAY_TORQUE, ENCODER_COUNTS, DisturbanceObserver, LQServo, Sensor
-from heli3dof.controller.design import (
+from heli3dof.blocks.control import DisturbanceObserver, LQServo
+from heli3dof.blocks.signals import CLAY_TORQUE, ENCODER_COUNTS, Sensor
+from heli3dof.controller.design import design_report
+from heli3dof.controller.discrete import discrete_extended_system, discretise
+from heli3dof.controller.observer import (
     DEFAULT_MEASUREMENT_NOISE,
     DEFAULT_OBSERVER_POLES,
     DEFAULT_PROCESS_NOISE,
-    DEFAULT_Q,
-    DEFAULT_R,
-    design_report,
-    discrete_extended_system,
-    discretise,
     disturbance_observer,
-    dlq_riccati,
-    lq_lmi,
-    lq_servo,
 )
+from heli3dof.controller.servo import DEFAULT_Q, DEFAULT_R, dlq_riccati, lq_lmi, lq_servo
 from heli3dof.errors import DesignError
 from heli3dof.model.linear import linear_model
 from heli3dof.model.params import load_parameter_set

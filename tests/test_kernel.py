@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 import heli3dof.sim.master as master
-from heli3dof.blocks.control import LQServo, Sensor
+from heli3dof.blocks.control import LQServo
+from heli3dof.blocks.signals import Sensor
 from heli3dof.config.scenario import Scenario, load_scenario
 from heli3dof.config.study import load_study
 from heli3dof.experiment.build import build_loop

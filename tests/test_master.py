@@ -9,17 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from heli3dof.blocks.control import (
-    CLAY_TORQUE,
-    Compensator,
-    Constant,
-    DisturbanceObserver,
-    LQServo,
-    Reference,
-    Saturation,
-    Sensor,
-    step_signal,
-)
+from heli3dof.blocks.control import Compensator, DisturbanceObserver, LQServo, Saturation
+from heli3dof.blocks.signals import CLAY_TORQUE, Constant, Reference, Sensor, step_signal
 from heli3dof.controller.design import design
 from heli3dof.model.params import load_parameter_set
 from heli3dof.sim.master import Loop, Result, run_loop

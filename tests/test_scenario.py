@@ -10,8 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from heli3dof.blocks.control import PRBS, Chirp, Gusts, RateLimited, Steps
-from heli3dof.blocks.signals import Sum
+from heli3dof.blocks.signals import PRBS, Chirp, Gusts, RateLimited, Steps, Sum
 from heli3dof.config.scenario import load_scenario
 from heli3dof.errors import ConfigError
 from heli3dof.experiment.build import build_loop

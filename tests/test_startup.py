@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from heli3dof.controller import cache as design_cache
-from heli3dof.controller.design import disturbance_observer, lq_servo
+from heli3dof.controller.observer import disturbance_observer
+from heli3dof.controller.servo import lq_servo
 from heli3dof.model.linear import linear_model
 from heli3dof.model.params import load_parameter_set
 

@@ -21,37 +21,11 @@ import math
 
 import numpy as np
 
-from ..controller.design import ObserverDesign, ServoDesign
+from ..controller.compensation import compensation_gain
+from ..controller.observer import ObserverDesign
+from ..controller.servo import ServoDesign
 from ..errors import DesignError
 from ..model.linear import LinearModel
-from .signals import (
-    CLAY_MASS,
-    CLAY_TORQUE,
-    ENCODER_COUNTS,
-    PRBS,
-    Chirp,
-    Constant,
-    Gusts,
-    PiecewiseLinear,
-    RateLimited,
-    Reference,
-    Sensor,
-    Signal,
-    Steps,
-    clay_mass,
-    quantise,
-    ramp,
-    step_signal,
-)
-
-__all__ = [
-    "CLAY_MASS", "CLAY_TORQUE", "ENCODER_COUNTS", "COMPENSATION_MODES", "PRBS", "Chirp", "Compensator",
-    "Constant",
-    "DisturbanceObserver", "Gusts", "LQServo", "PiecewiseLinear", "RateLimited", "Reference",
-    "Saturation", "Sensor", "Signal", "Steps", "clay_mass", "quantise", "ramp", "step_signal",
-]
-
-COMPENSATION_MODES = ("exact", "paper-eq14", "off")
 
 
 class DisturbanceObserver:
@@ -179,15 +153,8 @@ class Compensator:
     """
 
     def __init__(self, model: LinearModel, mode: str = "exact") -> None:
-        if mode not in COMPENSATION_MODES:
-            raise DesignError(f"compensation mode must be one of {COMPENSATION_MODES}, got {mode!r}")
         self.mode = mode
-        if mode == "exact":
-            self.gain = 1.0 / (2.0 * model.K_t * model.L_a)
-        elif mode == "paper-eq14":
-            self.gain = 1.0 / model.J_e
-        else:
-            self.gain = 0.0
+        self.gain = compensation_gain(model, mode)
 
     def reset(self) -> None:
         """Stateless."""

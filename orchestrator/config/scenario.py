@@ -22,16 +22,11 @@ from typing import Any
 import numpy as np
 
 from .._toml import read_toml
-from ..blocks.control import COMPENSATION_MODES
 from ..blocks.signals import ENCODER_COUNTS
-from ..controller.design import (
-    DEFAULT_OBSERVER_POLES,
-    DEFAULT_Q,
-    DEFAULT_R,
-    DEFAULT_SAMPLE_TIME,
-    OBSERVER_METHODS,
-    SERVO_METHODS,
-)
+from ..controller.compensation import COMPENSATION_MODES
+from ..controller.discrete import DEFAULT_SAMPLE_TIME
+from ..controller.observer import DEFAULT_OBSERVER_POLES, OBSERVER_METHODS
+from ..controller.servo import DEFAULT_Q, DEFAULT_R, SERVO_METHODS
 from ..errors import ConfigError
 from ..model.params import ParameterSet, available_sets, load_parameter_set
 from ..model.variables import parameter_names

@@ -14,7 +14,8 @@ from typing import TYPE_CHECKING
 import control as ct
 import numpy as np
 
-from ..model.linear import C_MEASURED
+from ..model.linear import C_MEASURED, OBSERVER_STATES, SERVO_STATES
+from .compensation import compensation_gain
 
 if TYPE_CHECKING:
     from .design import Design
@@ -73,7 +74,7 @@ def _hat(names: tuple[str, ...]) -> list[str]:
 
 def systems(d: Design, discrete: bool = False) -> Systems:
     """The plant, the state-feedback servo loop and the observer of a design."""
-    from .design import OBSERVER_STATES, SERVO_STATES, discretise
+    from .discrete import discretise
 
     m, s, o = d.model, d.servo, d.observer
     ts = s.sample_time
@@ -116,15 +117,13 @@ def open_loop(d: Design) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The sampled-data loop cut at the plant input: A, B (input: the applied voltages about u0,
     2 columns), C (output: the controller's command, 2 rows); no feedthrough. States: plant (6),
     controller (observer prediction, 7, or derivative filter, 6), integrators (2)."""
-    from ..blocks.control import Compensator
-
     m, s, o = d.model, d.servo, d.observer
     ts = s.sample_time
     Phi_p, Gam_p = o.Phi_d[:6, :6], o.Gamma_d[:6, :]
     Cm = C_MEASURED
     Kg, Kx = s.K_d[:, :2], s.K_d[:, 2:]
     if d.observer_enabled:
-        gain = Compensator(m, d.compensation).gain
+        gain = compensation_gain(m, d.compensation)
         S = np.hstack([Kx, np.full((2, 1), gain)])       # command per unit of the estimate
         IMC = np.eye(7) - o.M @ o.C_d
         nc = 7

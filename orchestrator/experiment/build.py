@@ -22,7 +22,9 @@ from ..blocks.signals import (
     Sum,
 )
 from ..config.scenario import DISTURBANCE_INPUTS, Scenario, SignalSpec
-from ..controller.design import Design, disturbance_observer, lq_servo
+from ..controller.design import Design
+from ..controller.observer import disturbance_observer
+from ..controller.servo import lq_servo
 from ..errors import DesignError
 from ..model.linear import linear_model
 from ..model.params import ParameterSet

@@ -22,6 +22,11 @@ import numpy as np
 from ..errors import DesignError
 from .params import ParameterSet
 
+#: Servo state names, in the order of `x_e` (paper Eq. 7).
+SERVO_STATES = ("g_eps", "g_lam", "eps", "rho", "lam", "eps_dot", "rho_dot", "lam_dot")
+#: Observer state names, in the order of `x_d` (paper Eq. 11).
+OBSERVER_STATES = ("eps", "rho", "lam", "eps_dot", "rho_dot", "lam_dot", "w_d")
+
 #: Servo outputs (paper Eq. 4): elevation and travel.
 C_SERVO = np.array([[1.0, 0, 0, 0, 0, 0], [0, 0, 1.0, 0, 0, 0]])
 #: Measured angles (paper Eq. 11): elevation, pitch, travel.

@@ -28,7 +28,8 @@ from typing import Any, Protocol
 import numpy as np
 from numpy._core.umath import clip  # type: ignore[attr-defined]  # the ufunc; np.clip's wrapper costs 2 us
 
-from ..blocks.control import Compensator, DisturbanceObserver, LQServo, Reference, Saturation, Sensor, Signal
+from ..blocks.control import Compensator, DisturbanceObserver, LQServo, Saturation
+from ..blocks.signals import Reference, Sensor, Signal
 from ..errors import Heli3DoFError
 from .compiled import CompiledLoop, compile_loop, noise_block
 
@@ -325,7 +326,8 @@ def _kernel_refusal(plants: Sequence[Plant], loops: Sequence[Loop],
     exactly (a subclass may change a block's behaviour), the fields of Loop and CompiledLoop
     (a new one may), and the FMU plants. A change to a shipped block's behaviour that shows in
     none of them must add its own refusal here."""
-    from ..blocks.control import Compensator, DisturbanceObserver, LQServo, Reference, Saturation, Sensor
+    from ..blocks.control import Compensator, DisturbanceObserver, LQServo, Saturation
+    from ..blocks.signals import Reference, Sensor
 
     known = {"servo": (LQServo,), "observer": (DisturbanceObserver, type(None)),
              "compensator": (Compensator,), "saturation": (Saturation,), "sensor": (Sensor,),
