@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from .._toml import tomllib
 from ..errors import ConfigError
-from .study import parse_key, set_key
+from .keys import parse_key, set_key
 
 if TYPE_CHECKING:
     from .scenario import Scenario
@@ -78,7 +78,7 @@ def effective_toml(scenario: Scenario) -> bytes:
     with the changes applied (paths made absolute), under a comment naming the file and changes."""
     import tomli_w
 
-    from .study import PATH_KEYS, _resolve_path_value, get_key
+    from .keys import PATH_KEYS, get_key, resolve_path_value
 
     if scenario.file is not None and not scenario.changes:
         return Path(scenario.file).read_bytes()
@@ -87,7 +87,7 @@ def effective_toml(scenario: Scenario) -> bytes:
     for key in PATH_KEYS:
         value = get_key(data, key, None)
         if value is not None:
-            set_key(data, key, _resolve_path_value(key, value, here))
+            set_key(data, key, resolve_path_value(key, value, here))
     origin = str(scenario.file) if scenario.file is not None else "a scenario given as a dict"
     header = f"# the effective scenario: {origin}"
     if scenario.changes:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -31,8 +31,9 @@ from ..errors import ConfigError
 from ..model.params import ParameterSet, available_sets, load_parameter_set
 from ..model.variables import parameter_names
 from ..sim.master import PLANT_INPUTS, PLANT_OUTPUTS, SIGNALS
+from .keys import BUILTIN_FMUS
+from .table import MISSING, Table, is_number
 
-BUILTIN_FMUS = ("builtin", "builtin-fmi3")
 DISTURBANCE_INPUTS = ("w_d", "w_p", "w_t")
 DISTURBANCE_TYPES = ("step", "ramp", "gust", "clay")
 REFERENCE_TYPES = ("constant", "steps", "ramp")
@@ -176,113 +177,6 @@ class Scenario:
 
 # --- reading one table ----------------------------------------------------------------------
 
-class _Missing:
-    def __repr__(self) -> str:
-        return "(missing)"
-
-
-MISSING: Any = _Missing()
-
-
-def _is_number(v: object) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-class _Table:
-    """One TOML table: typed getters that remember which keys were read; `done()` refuses the rest."""
-
-    def __init__(self, file: Path, prefix: str, data: object, what: str = "a table") -> None:
-        if not isinstance(data, dict):
-            raise ConfigError(file, prefix.rstrip(".") or "file", data, what)
-        self.file, self.prefix, self.data = file, prefix, data
-        self.read: list[str] = []
-
-    def key(self, name: str) -> str:
-        return self.prefix + name
-
-    def fail(self, name: str, value: object, allowed: str) -> ConfigError:
-        return ConfigError(self.file, self.key(name), value, allowed)
-
-    def has(self, name: str) -> bool:
-        return name in self.data
-
-    def tables(self, name: str, allowed: str = "") -> list[_Table]:
-        """The tables of an array of tables `[[name]]` (optional), each reading its keys as
-        `name[i].key` under this table's prefix."""
-        full = self.key(name)
-        entries = self.raw(name, [], allowed or f"an array of tables [[{full}]]")
-        if not isinstance(entries, list):
-            raise self.fail(name, entries, f"an array of tables [[{full}]] (double brackets)")
-        return [_Table(self.file, f"{full}[{i}].", entry, f"a table of key = value ([[{full}]])")
-                for i, entry in enumerate(entries)]
-
-    def raw(self, name: str, default: Any, allowed: str) -> Any:
-        self.read.append(name)
-        if name in self.data:
-            return self.data[name]
-        if default is MISSING:
-            raise self.fail(name, MISSING, f"required: {allowed}")
-        return default
-
-    def number(self, name: str, default: Any = MISSING, gt: float | None = None,
-               ge: float | None = None, unit: str = "") -> float:
-        bound = f" > {gt:g}" if gt is not None else f" >= {ge:g}" if ge is not None else ""
-        allowed = f"a finite number{bound}{(' ' + unit) if unit else ''}"
-        v = self.raw(name, default, allowed)
-        if v is default:  # a default is valid as it is (math.inf: no limit)
-            return float(v)
-        if not _is_number(v) or (gt is not None and not v > gt) or (ge is not None and not v >= ge):
-            raise self.fail(name, v, allowed)
-        return float(v)
-
-    def integer(self, name: str, default: Any = MISSING, ge: int | None = None) -> int:
-        allowed = "an integer" + (f" >= {ge}" if ge is not None else "")
-        v = self.raw(name, default, allowed)
-        if not isinstance(v, int) or isinstance(v, bool) or (ge is not None and v < ge):
-            raise self.fail(name, v, allowed)
-        return v
-
-    def boolean(self, name: str, default: Any = MISSING) -> bool:
-        v = self.raw(name, default, "true or false")
-        if not isinstance(v, bool):
-            raise self.fail(name, v, "true or false")
-        return v
-
-    def string(self, name: str, default: Any = MISSING, choices: Sequence[str] | None = None,
-               allowed: str = "a string") -> str:
-        if choices is not None:
-            allowed = "one of " + ", ".join(f"'{c}'" for c in choices)
-        v = self.raw(name, default, allowed)
-        if not isinstance(v, str) or (choices is not None and v not in choices):
-            raise self.fail(name, v, allowed)
-        return v
-
-    def numbers(self, name: str, default: Any = MISSING, length: int | None = None,
-                ge: float | None = None, gt: float | None = None, unit: str = "") -> tuple[float, ...]:
-        bound = f" > {gt:g}" if gt is not None else f" >= {ge:g}" if ge is not None else ""
-        count = f"{length} " if length is not None else ""
-        allowed = f"a list of {count}finite numbers{bound}{(' ' + unit) if unit else ''}"
-        v = self.raw(name, default, allowed)
-        if (not isinstance(v, (list, tuple)) or (length is not None and len(v) != length)
-                or not all(_is_number(x) for x in v)
-                or (ge is not None and not all(x >= ge for x in v))
-                or (gt is not None and not all(x > gt for x in v))):
-            raise self.fail(name, v, allowed)
-        return tuple(float(x) for x in v)
-
-    def table(self, name: str) -> _Table:
-        self.read.append(name)
-        return _Table(self.file, self.key(name) + ".", self.data.get(name, {}),
-                      f"a table [{self.key(name)}] of key = value")
-
-    def done(self) -> None:
-        """Refuse the keys nobody asked for."""
-        for name, value in self.data.items():
-            if name not in self.read:
-                known = ", ".join(sorted(set(self.read))) or "(none)"
-                where = f"[{self.prefix.rstrip('.')}]" if self.prefix else "the top level"
-                raise self.fail(name, value, f"a known key of {where}: {known}")
-
 
 # --- the sections ---------------------------------------------------------------------------
 
@@ -332,7 +226,7 @@ def scenario_from_dict(data: Mapping[str, Any], file: Path | None = None,
     data = dict(data)
     where: Any = file if file is not None else "(scenario)"
     base = file.parent if file is not None else Path.cwd()
-    top = _Table(where, "", data)
+    top = Table(where, "", data)
     default_name = file.stem if file is not None else MISSING
     name = top.string("name", default_name, allowed="a name of letters, digits, '.', '_', '-'")
     if not NAME_PATTERN.match(name):
@@ -368,7 +262,7 @@ def scenario_from_dict(data: Mapping[str, Any], file: Path | None = None,
                     travel, disturbances, sensor, max_angle, max_rate, output, excitations, file, data)
 
 
-def _parameter_set(t: _Table, name: str, base: Path, default: Any) -> tuple[ParameterSet, str]:
+def _parameter_set(t: Table, name: str, base: Path, default: Any) -> tuple[ParameterSet, str]:
     allowed = f"a parameter set of models/ ({', '.join(available_sets())}) or the path of a .toml file " \
               "(relative to the scenario file)"
     spec = t.string(name, default, allowed=allowed)
@@ -380,7 +274,7 @@ def _parameter_set(t: _Table, name: str, base: Path, default: Any) -> tuple[Para
     return load_parameter_set(path), spec
 
 
-def _overrides(t: _Table, name: str) -> dict[str, float]:
+def _overrides(t: Table, name: str) -> dict[str, float]:
     table = t.table(name)
     known = parameter_names()
     out: dict[str, float] = {}
@@ -391,14 +285,14 @@ def _overrides(t: _Table, name: str) -> dict[str, float]:
     return out
 
 
-def _with_overrides(t: _Table, name: str, base: ParameterSet, overrides: Mapping[str, float]) -> ParameterSet:
+def _with_overrides(t: Table, name: str, base: ParameterSet, overrides: Mapping[str, float]) -> ParameterSet:
     try:
         return base.with_overrides(overrides)
     except ConfigError as exc:  # the set's own check, reported against the scenario's key
         raise t.fail(f"{name}.{exc.key}", exc.value, exc.allowed) from None
 
 
-def _plant(t: _Table, base: Path) -> PlantSpec:
+def _plant(t: Table, base: Path) -> PlantSpec:
     fmu = t.string("fmu", "builtin", allowed="'builtin', 'builtin-fmi3' or the path of an .fmu file")
     if fmu not in BUILTIN_FMUS:
         path = Path(fmu) if Path(fmu).is_absolute() else base / fmu
@@ -423,16 +317,16 @@ def _plant(t: _Table, base: Path) -> PlantSpec:
 Matrix = tuple[tuple[float, ...], ...]
 
 
-def _weights(t: _Table, name: str, n: int, default: np.ndarray, definite: bool) -> Matrix:
+def _weights(t: Table, name: str, n: int, default: np.ndarray, definite: bool) -> Matrix:
     kind = "positive definite" if definite else "positive semi-definite"
     allowed = f"{n} diagonal entries {'> 0' if definite else '>= 0'}, or a {n}x{n} symmetric {kind} matrix"
     v = t.raw(name, None, allowed)
     if v is None:
         return tuple(tuple(float(x) for x in row) for row in default)
-    if isinstance(v, list) and len(v) == n and all(_is_number(x) for x in v):
+    if isinstance(v, list) and len(v) == n and all(is_number(x) for x in v):
         m = np.diag(np.array(v, dtype=float))
     elif (isinstance(v, list) and len(v) == n
-          and all(isinstance(r, list) and len(r) == n and all(_is_number(x) for x in r) for r in v)):
+          and all(isinstance(r, list) and len(r) == n and all(is_number(x) for x in r) for r in v)):
         m = np.array(v, dtype=float)
     else:
         raise t.fail(name, v, allowed)
@@ -445,7 +339,7 @@ def _weights(t: _Table, name: str, n: int, default: np.ndarray, definite: bool) 
     return tuple(tuple(float(x) for x in row) for row in m)
 
 
-def _controller(d: _Table, c: _Table, plant: PlantSpec, plant_table: _Table, here: Path,
+def _controller(d: Table, c: Table, plant: PlantSpec, plant_table: Table, here: Path,
                 stop_time: float) -> ControllerSpec:
     if d.has("parameters"):
         base, _ = _parameter_set(d, "parameters", here, MISSING)
@@ -490,7 +384,7 @@ def _controller(d: _Table, c: _Table, plant: PlantSpec, plant_table: _Table, her
     return ControllerSpec(design_set, allow_negative, ts, method, Q, R, tau, hold, off)
 
 
-def _poles(t: _Table) -> tuple[complex, ...]:
+def _poles(t: Table) -> tuple[complex, ...]:
     allowed = ("7 poles (1/s) with negative real parts: numbers, or [re, im] pairs for complex ones "
                "(each with its conjugate)")
     v = t.raw("poles", list(DEFAULT_OBSERVER_POLES), allowed)
@@ -498,9 +392,9 @@ def _poles(t: _Table) -> tuple[complex, ...]:
         raise t.fail("poles", v, allowed)
     poles: list[complex] = []
     for p in v:
-        if _is_number(p):
+        if is_number(p):
             poles.append(complex(p, 0.0))
-        elif isinstance(p, list) and len(p) == 2 and all(_is_number(x) for x in p):
+        elif isinstance(p, list) and len(p) == 2 and all(is_number(x) for x in p):
             poles.append(complex(p[0], p[1]))
         else:
             raise t.fail("poles", v, allowed)
@@ -510,7 +404,7 @@ def _poles(t: _Table) -> tuple[complex, ...]:
     return tuple(poles)
 
 
-def _observer(t: _Table) -> ObserverSpec:
+def _observer(t: Table) -> ObserverSpec:
     enabled = t.boolean("enabled", True)
     method = t.string("method", "place", choices=OBSERVER_METHODS)
     poles: tuple[complex, ...] = tuple(complex(p) for p in DEFAULT_OBSERVER_POLES)
@@ -538,7 +432,7 @@ def _observer(t: _Table) -> ObserverSpec:
     return ObserverSpec(enabled, method, poles, process, measurement, start)
 
 
-def _compensation(t: _Table, observer: ObserverSpec) -> str:
+def _compensation(t: Table, observer: ObserverSpec) -> str:
     mode = t.string("mode", "exact" if observer.enabled else "off", choices=COMPENSATION_MODES)
     if mode != "off" and not observer.enabled:
         raise t.fail("mode", mode, "'off' when observer.enabled = false (compensation needs the estimate)")
@@ -546,14 +440,14 @@ def _compensation(t: _Table, observer: ObserverSpec) -> str:
     return mode
 
 
-def _times(t: _Table, name: str) -> tuple[float, ...]:
+def _times(t: Table, name: str) -> tuple[float, ...]:
     times = t.numbers(name, ge=0.0, unit="s")
     if not times or any(b <= a for a, b in zip(times, times[1:], strict=False)):
         raise t.fail(name, list(times), "a non-empty, strictly increasing list of times >= 0 s")
     return times
 
 
-def _ramp(t: _Table) -> SignalSpec:
+def _ramp(t: Table) -> SignalSpec:
     start = t.number("start", 0.0, ge=0.0, unit="s")
     stop = t.number("stop", gt=start, unit="s") if t.has("stop") else math.inf
     t.read.append("stop")
@@ -561,9 +455,9 @@ def _ramp(t: _Table) -> SignalSpec:
                       initial=t.number("initial", 0.0))
 
 
-def _reference(parent: _Table, name: str, stop_time: float, limit: float, why: str) -> SignalSpec:
+def _reference(parent: Table, name: str, stop_time: float, limit: float, why: str) -> SignalSpec:
     """A reference signal whose values over the run stay within ±`limit` rad (`why` says why)."""
-    if _is_number(parent.data.get(name)):
+    if is_number(parent.data.get(name)):
         return _in_range(parent, name, SignalSpec("constant", value=parent.number(name)), stop_time, limit,
                          why, "")
     if name not in parent.data:
@@ -589,7 +483,7 @@ def _reference(parent: _Table, name: str, stop_time: float, limit: float, why: s
     return _in_range(parent, name, replace(spec, rate_limit=rate_limit), stop_time, limit, why, ".")
 
 
-def _in_range(parent: _Table, name: str, spec: SignalSpec, stop_time: float, limit: float, why: str,
+def _in_range(parent: Table, name: str, spec: SignalSpec, stop_time: float, limit: float, why: str,
               sub: str) -> SignalSpec:
     """`spec` if every value it takes over [0, stop_time] is within ±limit rad, else ConfigError
     naming the key that takes it out (`sub` is "." for a signal table, "" for a bare number)."""
@@ -611,7 +505,7 @@ def _in_range(parent: _Table, name: str, spec: SignalSpec, stop_time: float, lim
     return spec
 
 
-def _disturbances(top: _Table, ts: float) -> tuple[DisturbanceSpec, ...]:
+def _disturbances(top: Table, ts: float) -> tuple[DisturbanceSpec, ...]:
     out = []
     for t in top.tables("disturbance"):
         kind = t.string("type", choices=DISTURBANCE_TYPES)
@@ -639,7 +533,7 @@ def _disturbances(top: _Table, ts: float) -> tuple[DisturbanceSpec, ...]:
     return tuple(out)
 
 
-def _excitations(top: _Table, ts: float) -> tuple[ExcitationSpec, ...]:
+def _excitations(top: Table, ts: float) -> tuple[ExcitationSpec, ...]:
     nyquist = 0.5 / ts
     out = []
     for t in top.tables("excitation"):
@@ -678,14 +572,14 @@ def _excitations(top: _Table, ts: float) -> tuple[ExcitationSpec, ...]:
     return tuple(out)
 
 
-def _sensor(t: _Table) -> SensorSpec:
+def _sensor(t: Table) -> SensorSpec:
     quantise = t.boolean("quantise", True)
     allowed = "3 positive integers (counts per revolution: elevation, pitch, travel)"
     counts = t.raw("counts", list(ENCODER_COUNTS), allowed)
     if (not isinstance(counts, list) or len(counts) != 3
             or not all(isinstance(c, int) and not isinstance(c, bool) and c > 0 for c in counts)):
         raise t.fail("counts", counts, allowed)
-    if _is_number(t.data.get("noise_std")):
+    if is_number(t.data.get("noise_std")):
         std = t.number("noise_std", ge=0.0, unit="rad")
         noise = (std, std, std)
     else:
@@ -696,7 +590,7 @@ def _sensor(t: _Table) -> SensorSpec:
     return SensorSpec(quantise, (counts[0], counts[1], counts[2]), noise, seed)
 
 
-def _output(t: _Table, sample_time: float, stop_time: float) -> OutputSpec:
+def _output(t: Table, sample_time: float, stop_time: float) -> OutputSpec:
     allowed = "a list of formats from " + ", ".join(f"'{f}'" for f in OUTPUT_FORMATS)
     formats = t.raw("formats", list(DEFAULT_FORMATS), allowed)
     if not isinstance(formats, list) or not all(isinstance(f, str) and f in OUTPUT_FORMATS for f in formats):

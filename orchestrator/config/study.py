@@ -24,7 +24,6 @@ from __future__ import annotations
 import copy
 import json
 import math
-import re
 import zlib
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -35,13 +34,12 @@ import numpy as np
 
 from .._toml import read_toml
 from ..errors import ConfigError
-from ..model.params import available_sets
 from ..model.variables import parameter_names
 from ..sim.metrics import Metrics
-from .scenario import BUILTIN_FMUS, MISSING, NAME_PATTERN, Scenario, _Table, scenario_from_dict
+from .keys import PATH_KEYS, get_key, merge, parse_key, resolve_path_value, set_key
+from .scenario import NAME_PATTERN, Scenario, scenario_from_dict
+from .table import Table, is_number
 
-#: Study-level name of the independently built PythonFMU plant (built on first use).
-HELIPY = "helipy"
 DISTRIBUTIONS = ("normal", "uniform")
 DESIGN_MODES = ("nominal", "matched")
 TRACE_FORMATS = ("csv", "mat")
@@ -51,8 +49,6 @@ MAX_RUNS = 10**6
 #: Metrics that figures and `[report].metrics` may name (numbers of `heli3dof.sim.metrics.Metrics`).
 METRICS = tuple(name for name in Metrics.__dataclass_fields__ if name not in ("status", "message"))
 DEFAULT_METRICS = ("elevation_dip", "settling_time")
-PATH_KEYS = ("plant.fmu", "plant.parameters", "design.parameters")
-_SEGMENT = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
 
 
 # --- the typed study ------------------------------------------------------------------------
@@ -69,7 +65,7 @@ class Axis:
 
     @property
     def numeric(self) -> bool:
-        return self.key != "case" and all(_is_number(v) for v in self.values)
+        return self.key != "case" and all(is_number(v) for v in self.values)
 
 
 @dataclass(frozen=True)
@@ -274,9 +270,6 @@ class Study:
 
 # --- dotted keys ----------------------------------------------------------------------------
 
-def _is_number(v: object) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
 
 def _crc(text: str) -> int:
     return zlib.crc32(text.encode())
@@ -290,70 +283,6 @@ def sample_seed(root: int, sample: int) -> int:
 def key_seed(root: int, sample: int, key: str) -> int:
     """The integer given to a `reseed` key in sample `sample` (32 bits)."""
     return int(np.random.SeedSequence(root, spawn_key=(sample, _crc("reseed:" + key))).generate_state(1)[0])
-
-
-def parse_key(key: str) -> list[tuple[str, int | None]]:
-    """`disturbance[0].value` -> [("disturbance", 0), ("value", None)]; ValueError if malformed."""
-    out: list[tuple[str, int | None]] = []
-    for part in key.split("."):
-        m = _SEGMENT.match(part)
-        if not m:
-            raise ValueError(f"'{part}' is not a key name (letters, digits, '_', optionally [index])")
-        out.append((m.group(1), int(m.group(2)) if m.group(2) is not None else None))
-    return out
-
-
-def _walk(data: dict[str, Any], key: str, create: bool) -> tuple[Any, str | int]:
-    """The container holding the last segment of `key`, and the last segment's name or index."""
-    parts = parse_key(key)
-    node: Any = data
-    for n, (name, index) in enumerate(parts):
-        last = n == len(parts) - 1
-        if not isinstance(node, dict):
-            raise KeyError(f"'{'.'.join(p for p, _ in parts[:n])}' is not a table")
-        if index is None:
-            if last:
-                return node, name
-            if name not in node:
-                if not create:
-                    raise KeyError(f"no key '{name}'")
-                node[name] = {}
-            node = node[name]
-        else:
-            entries = node.get(name)
-            if not isinstance(entries, list) or index >= len(entries):
-                count = len(entries) if isinstance(entries, list) else 0
-                raise KeyError(f"the scenario has {count} [[{name}]] entries, no [{index}]")
-            if last:
-                return entries, index
-            node = entries[index]
-    raise KeyError("empty key")  # pragma: no cover - parse_key never returns nothing
-
-
-def set_key(data: dict[str, Any], key: str, value: Any) -> None:
-    """Set a dotted key (`plant.overrides.K_t`, `disturbance[0].value`), creating tables."""
-    node, last = _walk(data, key, create=True)
-    node[last] = value
-
-
-def get_key(data: dict[str, Any], key: str, default: Any = MISSING) -> Any:
-    try:
-        node, last = _walk(data, key, create=False)
-        return node[last]
-    except (KeyError, IndexError):
-        if default is MISSING:
-            raise
-        return default
-
-
-def merge(data: dict[str, Any], changes: Mapping[str, Any]) -> dict[str, Any]:
-    """Merge a partial scenario into `data`: tables merge key by key, anything else is replaced."""
-    for key, value in changes.items():
-        if isinstance(value, Mapping) and isinstance(data.get(key), dict):
-            merge(data[key], value)
-        else:
-            data[key] = copy.deepcopy(value)
-    return data
 
 
 def pin_design(data: dict[str, Any]) -> None:
@@ -418,7 +347,7 @@ def study_from_dict(data: dict[str, Any], file: Path, given: Mapping[str, Any] |
     if study_changes:
         data = apply(data, study_changes, where=f"{file} --set")
     here = file.parent
-    top = _Table(file, "", data)
+    top = Table(file, "", data)
     name = top.string("name", file.stem, allowed="a name of letters, digits, '.', '_', '-'")
     if not NAME_PATTERN.match(name):
         raise top.fail("name", name, "a name of letters, digits, '.', '_', '-' (it names the output folder)")
@@ -447,7 +376,7 @@ def study_from_dict(data: dict[str, Any], file: Path, given: Mapping[str, Any] |
     return _validate_cells(study, bool(changes.data))
 
 
-def _base(top: _Table, file: Path) -> tuple[dict[str, Any], Path]:
+def _base(top: Table, file: Path) -> tuple[dict[str, Any], Path]:
     if top.has("base") and top.has("scenario"):
         raise top.fail("scenario", "(a table)", "either `base` (a scenario file) or an inline [scenario] "
                                                 "table, not both")
@@ -465,22 +394,6 @@ def _base(top: _Table, file: Path) -> tuple[dict[str, Any], Path]:
     return read_toml(path, "scenario file (.toml)"), path.resolve()
 
 
-def _resolve_path_value(key: str, value: Any, here: Path) -> Any:
-    """Paths given in the study are relative to the study file: make them absolute."""
-    if not isinstance(value, str) or not value or Path(value).is_absolute():
-        return value
-    if key == "plant.fmu":
-        if value in BUILTIN_FMUS:
-            return value
-        if value == HELIPY:
-            from ..fmu.third_party import ensure_python_plant
-
-            return str(ensure_python_plant())
-    elif value in available_sets():
-        return value
-    return str((here / value).resolve())
-
-
 def _resolve_paths(changes: dict[str, Any], here: Path, file: Path, prefix: str) -> None:
     """In a partial scenario, make the path keys absolute (in place)."""
     for key in PATH_KEYS:
@@ -489,12 +402,12 @@ def _resolve_paths(changes: dict[str, Any], here: Path, file: Path, prefix: str)
         except (KeyError, IndexError):
             continue
         try:
-            set_key(changes, key, _resolve_path_value(key, value, here))
+            set_key(changes, key, resolve_path_value(key, value, here))
         except Exception as exc:  # e.g. HeliPy cannot be built: report against the study key
             raise ConfigError(file, prefix + key, value, f"a plant FMU that can be had ({exc})") from None
 
 
-def _matrix(top: _Table, here: Path, file: Path) -> list[Axis]:
+def _matrix(top: Table, here: Path, file: Path) -> list[Axis]:
     table = top.table("matrix")
     axes = []
     for key, values in _flatten(table.data):
@@ -509,7 +422,7 @@ def _matrix(top: _Table, here: Path, file: Path) -> list[Axis]:
                                                     "'case', which names the [[case]] axis)")
         if not isinstance(values, list) or not values:
             raise ConfigError(file, source, values, "a non-empty list of values for the key")
-        resolved = [_resolve_path_value(key, v, here) for v in values] if key in PATH_KEYS else values
+        resolved = [resolve_path_value(key, v, here) for v in values] if key in PATH_KEYS else values
         labels = tuple(v if isinstance(v, str) else json.dumps(v, sort_keys=True) for v in values)
         if len(set(labels)) != len(labels):
             raise ConfigError(file, source, values, "a list of distinct values")
@@ -517,7 +430,7 @@ def _matrix(top: _Table, here: Path, file: Path) -> list[Axis]:
     return axes
 
 
-def _cases(top: _Table, here: Path, file: Path) -> list[Axis]:
+def _cases(top: Table, here: Path, file: Path) -> list[Axis]:
     entries = top.tables("case", "an array of tables [[case]] with a name and a `set` table")
     if not entries:
         return []
@@ -535,7 +448,7 @@ def _cases(top: _Table, here: Path, file: Path) -> list[Axis]:
     return [Axis("case", tuple(changes), tuple(names), "case", tuple(names))]
 
 
-def _distribution(t: _Table) -> tuple[str, float, float]:
+def _distribution(t: Table) -> tuple[str, float, float]:
     kind = t.string("distribution", choices=DISTRIBUTIONS)
     if kind == "normal":
         return kind, t.number("mean", 0.0), t.number("std", ge=0.0)
@@ -543,7 +456,7 @@ def _distribution(t: _Table) -> tuple[str, float, float]:
     return kind, low, t.number("high", ge=low)
 
 
-def _key_list(t: _Table, name: str, allowed: str) -> list[str]:
+def _key_list(t: Table, name: str, allowed: str) -> list[str]:
     """An optional list of dotted scenario keys, each checked to parse."""
     keys = t.raw(name, [], allowed)
     if not isinstance(keys, list) or not all(isinstance(k, str) for k in keys):
@@ -556,7 +469,7 @@ def _key_list(t: _Table, name: str, allowed: str) -> list[str]:
     return keys
 
 
-def _monte_carlo(t: _Table, axes: Sequence[Axis]) -> MonteCarlo:
+def _monte_carlo(t: Table, axes: Sequence[Axis]) -> MonteCarlo:
     runs = t.integer("runs", ge=1)
     seed = t.integer("seed", 0, ge=0)
     design = t.string("design", "nominal", choices=DESIGN_MODES)
@@ -591,7 +504,7 @@ def _monte_carlo(t: _Table, axes: Sequence[Axis]) -> MonteCarlo:
     return MonteCarlo(runs, seed, design, tuple(draws), tuple(reseed_raw))
 
 
-def _batch(t: _Table) -> BatchSettings:
+def _batch(t: Table) -> BatchSettings:
     group = t.integer("group_size", 16, ge=1)
     if group > 256:
         raise t.fail("group_size", group, "an integer from 1 to 256")
@@ -603,7 +516,7 @@ def _batch(t: _Table) -> BatchSettings:
     return BatchSettings(group, interval, timeout, recycle)
 
 
-def _string_list(t: _Table, name: str, default: Sequence[str], choices: Sequence[str]) -> tuple[str, ...]:
+def _string_list(t: Table, name: str, default: Sequence[str], choices: Sequence[str]) -> tuple[str, ...]:
     allowed = "a list from " + ", ".join(f"'{c}'" for c in choices)
     v = t.raw(name, list(default), allowed)
     if not isinstance(v, list) or not all(isinstance(x, str) and x in choices for x in v):
@@ -611,7 +524,7 @@ def _string_list(t: _Table, name: str, default: Sequence[str], choices: Sequence
     return tuple(dict.fromkeys(v))
 
 
-def _output(t: _Table) -> OutputSettings:
+def _output(t: Table) -> OutputSettings:
     traces = _string_list(t, "traces", (), TRACE_FORMATS)
     figures = t.boolean("figures", True)
     formats = _string_list(t, "figure_formats", ("png",), FIGURE_FORMATS)
@@ -619,7 +532,7 @@ def _output(t: _Table) -> OutputSettings:
     return OutputSettings(traces, figures, formats)
 
 
-def _report(t: _Table, axis_keys: Sequence[str], mc: MonteCarlo | None) -> ReportSettings:
+def _report(t: Table, axis_keys: Sequence[str], mc: MonteCarlo | None) -> ReportSettings:
     metrics = _string_list(t, "metrics", DEFAULT_METRICS, METRICS)
     columns = list(axis_keys)
     if mc:
@@ -681,7 +594,7 @@ def _validate_cells(study: Study, has_set: bool) -> Study:
                     values.append(float(scenario.plant.parameters[p]))
                 for k in d.keys:
                     v = get_key(data, k, None)
-                    if not _is_number(v):
+                    if not is_number(v):
                         raise ConfigError(study.file, f"monte_carlo.draw[{i}].keys", list(d.keys),
                                           f"numeric keys of the scenario ({k} is {v!r} in "
                                           f"{study.cell_label(cell)})")

@@ -974,7 +974,7 @@ def run_costs(study: Study) -> list[float]:
     """An estimate of each run's cost (its steps, more on a plant FMU that is not ours), so that
     the tasks can be sent longest first: a few slow runs then start at once on different workers
     instead of queueing behind each other at the end."""
-    from ..config.scenario import BUILTIN_FMUS
+    from ..config.keys import BUILTIN_FMUS
 
     per_cell = []
     for cell in range(study.n_cells):

@@ -83,7 +83,7 @@ def metric_label(metric: str) -> str:
 def key_label(study: Study, key: str) -> str:
     """A summary column in words with its unit: `wind torque w_d step size [N·m]`,
     `plant K_t [N/V]`, `drawn mass: relative change of plant M_f, M_b (0.1 = +10 %)`."""
-    from ..config.study import get_key
+    from ..config.keys import get_key
     from ..model.variables import load_table
 
     if key in KEY_WORDS:
