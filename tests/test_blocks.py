@@ -32,7 +32,8 @@ def test_encoder_quantisation_of_known_angles():
     np.testing.assert_allclose(y, [7 * q4, -7 * q4, 13 * q8], rtol=1e-15)
     assert y[0] == pytest.approx(0.0107379, abs=1e-7) and y[2] == pytest.approx(0.0099709, abs=1e-7)
     np.testing.assert_array_equal(s.step(np.array([0.4 * q4, 0.6 * q4, -0.6 * q8])), [0.0, q4, -q8])
-    np.testing.assert_allclose(signals.quantise(np.array([[0.01, -0.01, 0.01]])), [[7 * q4, -7 * q4, 13 * q8]])
+    np.testing.assert_allclose(signals.quantise(np.array([[0.01, -0.01, 0.01]])),
+                               [[7 * q4, -7 * q4, 13 * q8]])
     assert signals.Sensor(counts=None).step(np.array([0.01, 0.02, 0.03])).tolist() == [0.01, 0.02, 0.03]
 
 

@@ -13,15 +13,11 @@ import argparse
 import copy
 import re
 from collections.abc import Iterable, Mapping
-from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from .._toml import tomllib
 from ..errors import ConfigError
 from .keys import parse_key, set_key
-
-if TYPE_CHECKING:
-    from .scenario import Scenario
 
 _INDEX = re.compile(r"\.(\d+)(?=\.|$)")
 
@@ -71,28 +67,6 @@ def apply(data: Mapping[str, Any], changes: Mapping[str, Any], where: object = "
 def describe(changes: Mapping[str, Any]) -> str:
     """`a.b=1, c='x'` for messages and file headers."""
     return ", ".join(f"{normalise_key(k)}={v!r}" for k, v in changes.items())
-
-
-def effective_toml(scenario: Scenario) -> bytes:
-    """The scenario as a TOML file: the file's bytes when nothing was changed, else its content
-    with the changes applied (paths made absolute), under a comment naming the file and changes."""
-    import tomli_w
-
-    from .keys import PATH_KEYS, get_key, resolve_path_value
-
-    if scenario.file is not None and not scenario.changes:
-        return Path(scenario.file).read_bytes()
-    data = copy.deepcopy(dict(scenario.data))
-    here = Path(scenario.file).parent if scenario.file is not None else Path.cwd()
-    for key in PATH_KEYS:
-        value = get_key(data, key, None)
-        if value is not None:
-            set_key(data, key, resolve_path_value(key, value, here))
-    origin = str(scenario.file) if scenario.file is not None else "a scenario given as a dict"
-    header = f"# the effective scenario: {origin}"
-    if scenario.changes:
-        header += f"\n# with --set {describe(scenario.changes)}"
-    return (header + "\n\n" + tomli_w.dumps(data)).encode()
 
 
 def add_set_argument(parser: argparse.ArgumentParser, schema: str) -> None:

@@ -187,7 +187,7 @@ def write_scenario_run(out: Path, scenario: Scenario, result: Result, metrics: M
     elif "parquet" in formats:
         raise ValueError("write_scenario_run: parquet signal files are written while the run goes "
                          "(run_scenario with a folder)")
-    from ..config.overrides import effective_toml
+    from ..config.effective import effective_toml
 
     def write(target: Path) -> None:
         write_run(target, recorded, formats, scenario.output.signals, summary, title=scenario_title(scenario))
