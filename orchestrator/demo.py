@@ -18,10 +18,11 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from .atomic import atomic_file
 from .config.scenario import load_scenario
 from .experiment.run import run_scenario
 from .output.plots import plot_elevations, plot_estimates, plot_front_voltage, plot_run
-from .output.results import atomic_file, write_json, write_scenario_run
+from .output.results import write_json, write_scenario_run
 from .output.run_folder import make_folder
 from .paths import SCENARIOS
 from .sim.master import Result

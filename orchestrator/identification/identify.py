@@ -455,7 +455,7 @@ def write_parameter_set(path: str | Path, ident: Identification, force: bool = F
     """Write the identified set as a parameter set file (atomically). An existing file that
     `identify` did not write is kept unless `force`."""
     from .._toml import tomllib
-    from ..output.results import atomic_file
+    from ..atomic import atomic_file
 
     path = Path(path)
     if path.exists() and not force:

@@ -20,8 +20,8 @@ import matplotlib as mpl
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from ..atomic import atomic_write
 from ..sim.master import Result
-from .results import atomic_write
 
 Runs = Sequence[tuple[str, Result]]
 

@@ -26,9 +26,9 @@ from typing import IO, Any
 
 import numpy as np
 
+from ..atomic import temporary_file
 from ..errors import Heli3DoFError
 from ..sim.master import COLUMN, SIGNALS, MemoryRecorder, Result
-from .results import _temporary
 
 STREAM_FORMATS = ("csv", "mat", "parquet")
 
@@ -77,14 +77,14 @@ class FileRecorder:
 
     # ---- the files -----------------------------------------------------------------------------
     def _file(self, final: Path, mode: str) -> IO[Any]:
-        fd, tmp = _temporary(final)
+        fd, tmp = temporary_file(final)
         f = os.fdopen(fd, mode)
         self._open.append((tmp, f))
         self._final.append((tmp, final))
         return f
 
     def _scratch(self, name: str) -> IO[bytes]:
-        fd, tmp = _temporary(self.folder / name)
+        fd, tmp = temporary_file(self.folder / name)
         os.close(fd)
         f = open(tmp, "w+b")  # noqa: SIM115 - closed by finish or abort
         self._open.append((tmp, f))

@@ -93,7 +93,7 @@ def ssv_text(pset: ParameterSet, generated: str | None = None) -> str:
 
 def write_ssv(pset: ParameterSet, path: str | Path) -> Path:
     """Write a parameter set as an SSP parameter file (atomically)."""
-    from .results import atomic_file
+    from ..atomic import atomic_file
 
     path = Path(path)
     try:
@@ -225,7 +225,7 @@ _SAFE = re.compile(r"[^A-Za-z0-9._-]")
 def export_ssp(out: str | Path, sets: Sequence[ParameterSet], fmu: str | Path) -> Path:
     """Write the .ssp package: the FMU, every set as .ssv, SystemStructure.ssd bound to the first
     set and `<name>.ssd` for each other one. Returns the path."""
-    from .results import atomic_file
+    from ..atomic import atomic_file
 
     if not sets:
         raise ConfigError(None, "sets", [], "at least one parameter set")

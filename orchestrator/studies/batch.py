@@ -820,7 +820,7 @@ class ResultStore:
         self._open.clear()
 
     def write(self, first_run: int, rows: Sequence[dict[str, Any]]) -> Path:
-        from ..output.results import atomic_file
+        from ..atomic import atomic_file
 
         lines = [(json.dumps(_plain(row), sort_keys=True, allow_nan=False) + "\n").encode() for row in rows]
         digest = hashlib.sha256("\n".join(r["key"] for r in rows).encode()).hexdigest()[:12]
@@ -1112,7 +1112,7 @@ def _progress(study: Study, enabled: bool, total: int, initial: int, statuses: d
 
 
 def _copy_study(study: Study, folder: Path) -> None:
-    from ..output.results import atomic_file
+    from ..atomic import atomic_file
 
     text = study.file.read_bytes()
     if study.changes:  # the effective study: the file with the --set changes

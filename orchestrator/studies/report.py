@@ -30,8 +30,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..atomic import atomic_file, atomic_write
 from ..config.study import METRICS, Study
-from ..output.results import atomic_file, atomic_write
 
 if TYPE_CHECKING:
     from .batch import ResultStore
