@@ -152,7 +152,7 @@ LAZY_COMMANDS = (
     ("identify", "estimate plant parameters from logged runs (docs/identification.md)",
      "Fit the identifiable parameter groups to logged runs (CSV), with confidence intervals, "
      "and write a parameter set (docs/identification.md).",
-     ("1: the fit failed or its check did not hold",), ".identification.identify", "add_identify_arguments",
+     ("1: the fit failed or its check did not hold",), ".identification.command", "add_identify_arguments",
      "identify_main"),
     ("export-ssp", "the plant FMU and its parameter sets as an SSP package",
      "Write an SSP package (.ssp) holding the plant FMU and parameter sets as .ssv files, "
