@@ -19,7 +19,7 @@ from heli3dof.config.scenario import load_scenario
 from heli3dof.errors import ConfigError, Heli3DoFError
 from heli3dof.experiment.run import run_scenario
 from heli3dof.identification.command import add_identify_arguments, identify_main
-from heli3dof.identification.fit import GROUPS, group_scales, groups_of
+from heli3dof.identification.groups import GROUPS, group_scales, groups_of
 from heli3dof.identification.identify import IdentificationError, identify, parameters_from_groups
 from heli3dof.identification.logs import LogError, make_log, read_log
 from heli3dof.model.params import load_parameter_set

@@ -11,9 +11,7 @@ from pathlib import Path
 from ..errors import ConfigError
 from ..paths import MODELS as MODELS_DIR
 from ..paths import RESULTS
-from .fit import (
-    MODELS,
-)
+from .groups import MODELS
 from .identify import identify
 from .report import plot_fit, report_text, write_parameter_set
 

@@ -1,30 +1,5 @@
-"""Estimation of the plant's identifiable parameter groups from logged runs (simulation error).
-
-The plant equations of the contract (`docs/plant-model.md`) do not depend on the masses, lengths
-and thrust factor one by one, only on a few ratios of torques to inertias. These *groups* are
-what a log of voltages and angles can determine; they are the unknowns of the fit:
-
-| group | formula | unit | axis |
-| --- | --- | --- | --- |
-| `thrust_e` | K_t L_a / J_e | rad/s^2/V | elevation and travel |
-| `gravity_e` | g ((M_f+M_b) L_a - M_w L_w) / J_e | rad/s^2 | elevation (and travel, linear model) |
-| `friction_e` | b_e / J_e | 1/s | elevation |
-| `thrust_p` | K_t L_h / J_p | rad/s^2/V | pitch |
-| `gravity_p` | g (M_f - M_b) L_h / J_p | rad/s^2 | pitch (nonlinear model only) |
-| `friction_p` | b_p / J_p | 1/s | pitch |
-| `friction_t` | b_t / J_e | 1/s | travel |
-| `tau_m` | tau_m | s | motor lag (fixed unless asked for) |
-
-In these groups the nonlinear equations read (S = V_f + V_b, D = V_f - V_b, clamped to V_max,
-through the motor lag when tau_m > 0)::
-
-    eps'' = thrust_e S cos(rho) - gravity_e cos(eps) - friction_e eps'
-    rho'' = thrust_p D - gravity_p (cos(rho) + (L_a / g) eps'') - friction_p rho'
-    lam'' = -thrust_e S sin(rho) cos(eps) - friction_t lam'
-
-and the linear ones (model = 0) ``eps'' = thrust_e S - gravity_e - friction_e eps'``,
-``rho'' = thrust_p D - friction_p rho'``, ``lam'' = -gravity_e rho - friction_t lam'``.
-(`L_a / g` is the only geometric factor left; it is taken from the prior set.)
+"""Estimation of the plant's identifiable parameter groups (`heli3dof.identification.groups`) from
+logged runs, by simulation error.
 
 Method: the log is cut into windows (default 1 s). In each window the plant equations are
 integrated by classic RK4 at the log's sample time with the logged voltages held over each
@@ -54,102 +29,19 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.signal import lfilter
 
-from ..errors import Heli3DoFError
-from ..model.params import elevation_inertia, pitch_inertia
-
-GROUP_NAMES = ("thrust_e", "gravity_e", "friction_e", "thrust_p", "gravity_p", "friction_p", "friction_t",
-               "tau_m")
-MODELS = ("nonlinear", "linear")
-ANGLES = ("elevation", "pitch", "travel")
-
-
-@dataclass(frozen=True)
-class Group:
-    """One identifiable group of plant parameters."""
-
-    name: str
-    formula: str
-    unit: str
-    meaning: str
-    physical: str | None = None  # the parameter that alone sets the group (given the prior), if any
-
-
-GROUPS: dict[str, Group] = {g.name: g for g in (
-    Group("thrust_e", "K_t L_a / J_e", "rad/s^2/V",
-          "elevation (and travel) acceleration per volt of V_f + V_b"),
-    Group("gravity_e", "g ((M_f+M_b) L_a - M_w L_w) / J_e", "rad/s^2", "net gravity acceleration of the "
-          "elevation axis"),
-    Group("friction_e", "b_e / J_e", "1/s", "elevation viscous friction", "b_e"),
-    Group("thrust_p", "K_t L_h / J_p", "rad/s^2/V", "pitch acceleration per volt of V_f - V_b"),
-    Group("gravity_p", "g (M_f - M_b) L_h / J_p", "rad/s^2", "pitch gravity of unequal motor masses"),
-    Group("friction_p", "b_p / J_p", "1/s", "pitch viscous friction", "b_p"),
-    Group("friction_t", "b_t / J_e", "1/s", "travel viscous friction", "b_t"),
-    Group("tau_m", "tau_m", "s", "motor lag time constant", "tau_m"),
-)}
-
-#: Groups of each model structure (the linear model has no pitch gravity).
-MODEL_GROUPS = {"nonlinear": GROUP_NAMES, "linear": tuple(g for g in GROUP_NAMES if g != "gravity_p")}
-#: Groups estimated unless fixed (tau_m only on request: its effect is small and 0 is a boundary).
-DEFAULT_FREE = tuple(g for g in GROUP_NAMES if g != "tau_m")
-
-
-class IdentificationError(Heli3DoFError):
-    """A log that cannot identify what was asked (bad data, too little excitation)."""
-
-
-def groups_of(p: Mapping[str, float]) -> dict[str, float]:
-    """The groups of a parameter set (SI)."""
-    J_e, J_p = elevation_inertia(p), pitch_inertia(p)
-    M = p["M_f"] + p["M_b"]
-    return {
-        "thrust_e": p["K_t"] * p["L_a"] / J_e,
-        "gravity_e": p["g"] * (M * p["L_a"] - p["M_w"] * p["L_w"]) / J_e,
-        "friction_e": p["b_e"] / J_e,
-        "thrust_p": p["K_t"] * p["L_h"] / J_p,
-        "gravity_p": p["g"] * (p["M_f"] - p["M_b"]) * p["L_h"] / J_p,
-        "friction_p": p["b_p"] / J_p,
-        "friction_t": p["b_t"] / J_e,
-        "tau_m": p["tau_m"],
-    }
-
-
-def group_scales(prior_groups: Mapping[str, float]) -> dict[str, float]:
-    """Typical sizes of the groups: what 'well determined' is measured against.
-
-    The prior's magnitude for the gains and the gravity of the elevation axis; for groups that
-    may well be zero, a physically meaningful size: 1 1/s of friction (b_e = 1 N m s/rad is
-    at the top of the published range), the pitch gravity of 1 V of voltage difference, 50 ms
-    of motor lag.
-    """
-    te, tp = abs(prior_groups["thrust_e"]), abs(prior_groups["thrust_p"])
-    return {
-        "thrust_e": te, "gravity_e": max(abs(prior_groups["gravity_e"]), te),
-        "friction_e": max(abs(prior_groups["friction_e"]), 1.0),
-        "thrust_p": tp, "gravity_p": max(abs(prior_groups["gravity_p"]), tp),
-        "friction_p": max(abs(prior_groups["friction_p"]), 1.0),
-        "friction_t": max(abs(prior_groups["friction_t"]), 1.0),
-        "tau_m": max(abs(prior_groups["tau_m"]), 0.05),
-    }
-
-
-@dataclass(frozen=True)
-class LogData:
-    """One log: uniformly sampled times, the applied voltages and the measured angles.
-
-    Row k: the angles measured at `time[k]` and the voltages applied from `time[k]` to
-    `time[k+1]` (the master's convention, and a digital controller's).
-    """
-
-    name: str
-    time: np.ndarray  # (n,) s
-    V: np.ndarray     # (n, 2) V: V_f, V_b
-    y: np.ndarray     # (n, 3) rad: elevation, pitch, travel
-
-    @property
-    def dt(self) -> float:
-        return float((self.time[-1] - self.time[0]) / (len(self.time) - 1))
+from .groups import (
+    DEFAULT_FREE,
+    GROUP_NAMES,
+    GROUPS,
+    MODEL_GROUPS,
+    MODELS,
+    IdentificationError,
+    LogData,
+    group_scales,
+    groups_of,
+)
+from .simulate import Simulator, Windows
 
 
 @dataclass
@@ -198,146 +90,6 @@ class FitResult:
 
 # --- the batched simulator ------------------------------------------------------------------
 
-class _Windows:
-    """All windows of all logs, stacked: measured angles, inputs, starting lag states."""
-
-    def __init__(self, logs: Sequence[LogData], window: float, v_max: float) -> None:
-        dts = [lg.dt for lg in logs]
-        h = dts[0]
-        if any(abs(d - h) > 1e-9 * h for d in dts):
-            raise IdentificationError(
-                "logs with different sample times cannot be fitted together: "
-                + ", ".join(f"{lg.name}: {d:g} s" for lg, d in zip(logs, dts, strict=True)))
-        self.h = h
-        L = int(round(window / h))
-        if L < 20:
-            raise IdentificationError(f"window {window:g} s holds only {L} samples at the log's sample time "
-                                      f"{h:g} s; allowed: a window of at least 20 samples")
-        self.L = L
-        starts: list[int] = []
-        owner: list[int] = []
-        Y: list[np.ndarray] = []
-        S: list[np.ndarray] = []
-        D: list[np.ndarray] = []
-        self.log_windows: list[list[int]] = []
-        self.logs = list(logs)
-        self.V = [np.clip(lg.V, -v_max, v_max) for lg in logs]
-        short = [lg for lg in logs if len(lg.time) < L]
-        if short:  # a log that gives no window is refused, not silently dropped
-            raise IdentificationError(
-                f"log too short for one window of {L * h:g} s: "
-                + ", ".join(f"{lg.name} ({len(lg.time)} samples, {(len(lg.time) - 1) * h:g} s)"
-                            for lg in short)
-                + "; allowed: logs of at least one window each (leave the short log out, or give a "
-                "shorter --window)")
-        for i, lg in enumerate(logs):
-            n = len(lg.time)
-            count = n // L
-            ids = []
-            for k in range(count):
-                s = k * L
-                ids.append(len(starts))
-                starts.append(s)
-                owner.append(i)
-                Y.append(lg.y[s:s + L])
-                v = self.V[i][s:s + L - 1]
-                S.append(v[:, 0] + v[:, 1])
-                D.append(v[:, 0] - v[:, 1])
-            self.log_windows.append(ids)
-        self.starts = np.array(starts, dtype=int)
-        self.owner = np.array(owner, dtype=int)
-        self.W = len(starts)
-        self.Y = np.array(Y)            # (W, L, 3)
-        self.S = np.array(S).T.copy()   # (L-1, W)
-        self.D = np.array(D).T.copy()
-
-    def lag_start(self, tau: float) -> np.ndarray:
-        """Lag states (volts, (2, W)) at each window's start: the RK4-discretised lag run over the
-        log from rest at the first voltage (as the FMU starts with its thrusts in steady state)."""
-        h = self.h
-        r = h / tau
-        a = 1.0 - r + r * r / 2.0 - r ** 3 / 6.0 + r ** 4 / 24.0  # RK4 of z' = (v - z) / tau
-        out = np.zeros((2, self.W))
-        for i, v in enumerate(self.V):
-            # z[k+1] = a z[k] + (1 - a) v[k], z[0] = v[0]
-            later, _ = lfilter([1.0 - a], [1.0, -a], v[:-1], axis=0, zi=(a * v[0])[None, :])
-            zs = np.vstack([v[:1], later])
-            for w in self.log_windows[i]:
-                out[:, w] = zs[self.starts[w]]
-        return out
-
-    def initial_guess(self) -> np.ndarray:
-        """Per window (W, 6): the first measured angles and rates from a local quadratic fit."""
-        n = min(self.L, max(10, int(round(0.05 / self.h))))
-        t = np.arange(n) * self.h
-        V = np.vander(t, 3, increasing=True)  # 1, t, t^2
-        coef, *_ = np.linalg.lstsq(V, self.Y[:, :n, :].transpose(1, 0, 2).reshape(n, -1), rcond=None)
-        c = coef.reshape(3, self.W, 3)
-        return np.concatenate([c[0], c[1]], axis=1)
-
-
-class _Simulator:
-    """Vectorised RK4 of the group equations for a batch of trajectories (variants x windows)."""
-
-    def __init__(self, win: _Windows, model: str, k_la: float) -> None:
-        self.win, self.model, self.k_la = win, model, k_la
-
-    def run(self, th: np.ndarray, x0: np.ndarray, z0: np.ndarray | None, K: int) -> np.ndarray:
-        """th (8, K*W) groups, x0 (6, K*W), z0 (2, K*W) lag states or None -> angles (K, W, L, 3)."""
-        win = self.win
-        W, L, h = win.W, win.L, win.h
-        te, ge, fe, tp, gp, fp, ft, tau = th
-        lag = z0 is not None
-        itau = 1.0 / tau if lag else None
-        x = np.vstack([x0, z0]) if z0 is not None else x0.copy()
-        out = np.empty((L, 3, K * W))
-        out[0] = x[:3]
-        S_all = np.tile(win.S, (1, K))  # (L-1, K*W)
-        D_all = np.tile(win.D, (1, K))
-        linear = self.model == "linear"
-        k_la = self.k_la
-        cos, sin = np.cos, np.sin
-
-        def f(x: np.ndarray, s: np.ndarray, d: np.ndarray) -> np.ndarray:
-            eps, rho, _lam, de, dr, dl = x[0], x[1], x[2], x[3], x[4], x[5]
-            if lag:
-                zs, zd = x[6] + x[7], x[6] - x[7]
-            else:
-                zs, zd = s, d
-            dx = np.empty_like(x)
-            dx[0], dx[1], dx[2] = de, dr, dl
-            if linear:
-                dx[3] = te * zs - ge - fe * de
-                dx[4] = tp * zd - fp * dr
-                dx[5] = -ge * rho - ft * dl
-            else:
-                cr, ce = cos(rho), cos(eps)
-                tsz = te * zs
-                dde = tsz * cr - ge * ce - fe * de
-                dx[3] = dde
-                dx[4] = tp * zd - gp * (cr + k_la * dde) - fp * dr
-                dx[5] = -tsz * sin(rho) * ce - ft * dl
-            if lag:
-                dx[6] = (0.5 * (s + d) - x[6]) * itau
-                dx[7] = (0.5 * (s - d) - x[7]) * itau
-            return dx
-
-        h2, h6 = 0.5 * h, h / 6.0
-        with np.errstate(all="ignore"):
-            for k in range(L - 1):
-                s, d = S_all[k], D_all[k]
-                k1 = f(x, s, d)
-                k2 = f(x + h2 * k1, s, d)
-                k3 = f(x + h2 * k2, s, d)
-                k4 = f(x + h * k3, s, d)
-                x = x + h6 * (k1 + 2.0 * (k2 + k3) + k4)
-                out[k + 1] = x[:3]
-        y = out.reshape(L, 3, K, W).transpose(2, 3, 0, 1)
-        bad = ~np.isfinite(y)
-        if bad.any():
-            y[bad] = 1e3  # a diverged trajectory: a large residual the optimiser backs away from
-        return y
-
 
 # --- the projected problem ------------------------------------------------------------------
 
@@ -346,14 +98,14 @@ class _Problem:
 
     X_STEP = np.array([1e-6, 1e-6, 1e-6, 1e-5, 1e-5, 1e-5])  # rad, rad/s
 
-    def __init__(self, win: _Windows, model: str, groups: Mapping[str, float], free: Sequence[str],
+    def __init__(self, win: Windows, model: str, groups: Mapping[str, float], free: Sequence[str],
                  scales: Mapping[str, float], k_la: float) -> None:
         self.win, self.model = win, model
         self.base = np.array([groups[g] for g in GROUP_NAMES], dtype=float)
         self.free = list(free)
         self.free_idx = [GROUP_NAMES.index(g) for g in free]
         self.steps = np.array([1e-6 * scales[g] for g in free])
-        self.sim = _Simulator(win, model, k_la)
+        self.sim = Simulator(win, model, k_la)
         self.weights = 1.0 / noise_levels(win.Y)
         self.x0 = win.initial_guess()  # (W, 6), warm start
         self.nfev = 0
@@ -562,7 +314,7 @@ def fit(logs: Sequence[LogData], prior: Mapping[str, float], options: FitOptions
     if not free:
         raise IdentificationError("nothing to estimate: every group is fixed")
     scales = group_scales(prior_groups)
-    win = _Windows(logs, options.window, float(prior["V_max"]))
+    win = Windows(logs, options.window, float(prior["V_max"]))
     if "tau_m" in free and groups["tau_m"] < win.h:
         groups["tau_m"] = max(0.02, 2.0 * win.h)  # start off the boundary
     k_la = float(prior["L_a"]) / float(prior["g"]) if prior["g"] > 0 else 0.0
@@ -617,7 +369,7 @@ def fit(logs: Sequence[LogData], prior: Mapping[str, float], options: FitOptions
     return result
 
 
-def _attach_trajectories(result: FitResult, problem: _Problem, theta: np.ndarray, win: _Windows) -> None:
+def _attach_trajectories(result: FitResult, problem: _Problem, theta: np.ndarray, win: Windows) -> None:
     y = problem.trajectories(theta)  # (W, L, 3)
     for i, lg in enumerate(win.logs):
         fitted = np.full((len(lg.time), 3), np.nan)

@@ -28,18 +28,8 @@ from pathlib import Path
 from ..errors import ConfigError
 from ..model.params import ParameterSet, load_parameter_set
 from ..model.variables import parameter_names
-from .fit import (
-    DEFAULT_FREE,
-    GROUPS,
-    MODEL_GROUPS,
-    MODELS,
-    FitOptions,
-    FitResult,
-    IdentificationError,
-    LogData,
-    fit,
-    groups_of,
-)
+from .fit import FitOptions, FitResult, fit
+from .groups import DEFAULT_FREE, GROUPS, MODEL_GROUPS, MODELS, IdentificationError, LogData, groups_of
 from .logs import read_log
 
 #: Parameters the mapping solves for: they cannot be fixed.

@@ -14,11 +14,7 @@ import numpy as np
 
 from ..errors import ConfigError, Heli3DoFError
 from ..model.params import ParameterSet, load_parameter_set
-from .fit import (
-    ANGLES,
-    IdentificationError,
-    LogData,
-)
+from .groups import ANGLES, IdentificationError, LogData
 
 #: The roles of a log's columns and the names looked for by default (first match wins).
 ROLES: dict[str, tuple[str, ...]] = {

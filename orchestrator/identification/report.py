@@ -10,11 +10,7 @@ from typing import Any
 
 from ..errors import ConfigError, Heli3DoFError
 from ..model.variables import parameter_defaults, parameter_names
-from .fit import (
-    ANGLES,
-    GROUPS,
-    MODEL_GROUPS,
-)
+from .groups import ANGLES, GROUPS, MODEL_GROUPS
 from .identify import Identification
 
 
