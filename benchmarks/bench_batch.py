@@ -120,7 +120,7 @@ CONFIGS = (("pool_1", "process", 1), ("pool_2", "process", 2), ("dask_2", "dask"
 
 
 def throughput(runs: int, stop_time: float, repeats: int, work: Path) -> dict[str, Any]:
-    from heli3dof.config.study import load_study
+    from heli3dof.config.study_schema import load_study
     from heli3dof.studies.batch import run_batch
 
     path = work / "throughput.toml"
@@ -162,7 +162,7 @@ SMALL_STUDY_TARGET = 0.65
 def plant_swap(repeats: int, work: Path) -> dict[str, Any]:
     """The shipped plant-swap study (8 runs, 4 plants) with 1 and with 2 workers, interleaved:
     the whole `run_batch` call (worker start-up included), and how busy each worker was."""
-    from heli3dof.config.study import load_study
+    from heli3dof.config.study_schema import load_study
     from heli3dof.studies.batch import run_batch
 
     samples: dict[int, list[dict[str, Any]]] = {1: [], 2: []}
@@ -209,7 +209,7 @@ def _sampler(stop: threading.Event, peak: dict[str, float]) -> None:
 
 def memory_child(runs: int, workers: int, out: Path) -> dict[str, Any]:
     """In a fresh process: a summary-only study of `runs` short runs; what memory it took."""
-    from heli3dof.config.study import load_study
+    from heli3dof.config.study_schema import load_study
     from heli3dof.studies.batch import run_batch
 
     path = out / f"memory-{runs}.toml"

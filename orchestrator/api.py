@@ -159,7 +159,7 @@ def design(source: ScenarioLike | None = None, set: Mapping[str, Any] | None = N
 def load_study(path: str | Path, set: Mapping[str, Any] | None = None) -> Study:
     """A validated study file (docs/batch.md) with `set` changes: keys of the study schema
     (`monte_carlo.runs`), or scenario keys, which go to the study's [set] table."""
-    from .config.study import load_study as _load
+    from .config.study_schema import load_study as _load
 
     return _load(path, set)
 

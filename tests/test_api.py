@@ -267,7 +267,7 @@ def test_failure_reason_groups_run_specific_numbers() -> None:
 
 
 def test_figure_labels_are_words_with_units() -> None:
-    from heli3dof.config.study import load_study
+    from heli3dof.config.study_schema import load_study
     from heli3dof.studies.report import key_label, metric_label
 
     sweep = load_study(SCENARIOS / "studies" / "compensation-sweep.toml")

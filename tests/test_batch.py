@@ -15,7 +15,8 @@ from typing import Any
 
 import pytest
 
-from heli3dof.config.study import Study, load_study
+from heli3dof.config.study import Study
+from heli3dof.config.study_schema import load_study
 from heli3dof.errors import FMUError, Heli3DoFError
 from heli3dof.experiment.run import run_scenario
 from heli3dof.fmu.third_party import PYTHON_PLANT_VARIABLES

@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 from heli3dof import __version__
-from heli3dof.config.study import load_study
+from heli3dof.config.study_schema import load_study
 from heli3dof.paths import SCENARIOS
 from heli3dof.studies.batch import run_batch
 

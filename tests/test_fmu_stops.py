@@ -348,7 +348,7 @@ def test_scenario_matches_the_monolithic_reference(name: str, stop_time: float |
 def test_mismatch_sample_too_weak_to_fly_lies_on_its_stop() -> None:
     """The study's -90 % thrust sample: the arm falls onto the table and lies there (ok, not
     diverged); the -50 % sample still hovers off the stop."""
-    from heli3dof.config.study import load_study
+    from heli3dof.config.study_schema import load_study
 
     study = load_study(SCENARIOS / "studies" / "mismatch-stops.toml")
     for spec in study.runs():

@@ -15,7 +15,7 @@ import heli3dof.sim.master as master
 from heli3dof.blocks.control import LQServo
 from heli3dof.blocks.signals import Sensor
 from heli3dof.config.scenario import Scenario, load_scenario
-from heli3dof.config.study import load_study
+from heli3dof.config.study_schema import load_study
 from heli3dof.experiment.build import build_loop
 from heli3dof.sim.master import COLUMN, Loop, Result, run_loop, run_loops
 from heli3dof.sim.metrics import compute_metrics

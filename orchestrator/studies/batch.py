@@ -1202,7 +1202,7 @@ def batch_main(args: argparse.Namespace) -> int:
     """`heli3dof batch`: 0 when every run has a result and none failed (diverged runs are results),
     1 when some failed (error, exception, timeout, crashed), 2 for a bad study (raised as
     Heli3DoFError for the CLI to print), 130 when interrupted (what is on disk is kept)."""
-    from ..config.study import load_study
+    from ..config.study_schema import load_study
 
     if args.scheduler and args.backend != "dask":
         raise ConfigError(None, "--scheduler", args.scheduler, "only with --backend dask")
