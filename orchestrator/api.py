@@ -14,7 +14,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .config.scenario import Scenario, scenario_from_dict
+from .config.scenario import Scenario
+from .config.scenario_schema import scenario_from_dict
 from .controller.design import Design
 from .controller.discrete import DEFAULT_SAMPLE_TIME
 from .errors import ConfigError
@@ -36,7 +37,7 @@ def load_scenario(source: ScenarioLike, set: Mapping[str, Any] | None = None) ->
     of the file's content, with `set` (dotted key -> value, e.g. `{"disturbance.0.value": 0.3}`)
     applied and validated as part of it. Bad input raises `heli3dof.ConfigError` naming the
     file, the key, the value and what is allowed."""
-    from .config.scenario import load_scenario as _load
+    from .config.scenario_schema import load_scenario as _load
 
     if isinstance(source, Scenario):
         if not set:

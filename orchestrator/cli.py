@@ -55,7 +55,7 @@ def _demo(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     import time
 
-    from .config.scenario import load_scenario
+    from .config.scenario_schema import load_scenario
     from .experiment.run import run_scenario
     from .output.results import write_scenario_run
     from .output.run_folder import replace_folder
@@ -105,7 +105,7 @@ def _assignments(args: argparse.Namespace) -> dict[str, object]:
 
 
 def _design(args: argparse.Namespace) -> None:
-    from .config.scenario import load_scenario
+    from .config.scenario_schema import load_scenario
     from .controller.design import design, report
     from .controller.discrete import DEFAULT_SAMPLE_TIME
     from .experiment.build import scenario_design

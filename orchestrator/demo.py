@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from .atomic import atomic_file
-from .config.scenario import load_scenario
+from .config.scenario_schema import load_scenario
 from .experiment.run import run_scenario
 from .output.plots import plot_elevations, plot_estimates, plot_front_voltage, plot_run
 from .output.results import write_json, write_scenario_run

@@ -11,7 +11,7 @@ import pytest
 
 from heli3dof.blocks.control import Compensator, DisturbanceObserver, LQServo, Saturation
 from heli3dof.blocks.signals import Chirp, Constant, Gusts, RateLimited, Reference, Sensor, Sum, step_signal
-from heli3dof.config.scenario import scenario_from_dict
+from heli3dof.config.scenario_schema import scenario_from_dict
 from heli3dof.controller.design import design
 from heli3dof.experiment.build import build_loop
 from heli3dof.model.params import load_parameter_set

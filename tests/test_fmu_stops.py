@@ -14,7 +14,7 @@ import re
 import numpy as np
 import pytest
 
-from heli3dof.config.scenario import load_scenario
+from heli3dof.config.scenario_schema import load_scenario
 from heli3dof.experiment.build import build_loop
 from heli3dof.experiment.run import run_scenario
 from heli3dof.model.equations import FREE, initial_state

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from heli3dof._toml import tomllib
-from heli3dof.config.scenario import load_scenario
+from heli3dof.config.scenario_schema import load_scenario
 from heli3dof.errors import ConfigError, Heli3DoFError
 from heli3dof.experiment.run import run_scenario
 from heli3dof.identification.command import add_identify_arguments, identify_main

@@ -14,7 +14,8 @@ import pytest
 import heli3dof.sim.master as master
 from heli3dof.blocks.control import LQServo
 from heli3dof.blocks.signals import Sensor
-from heli3dof.config.scenario import Scenario, load_scenario
+from heli3dof.config.scenario import Scenario
+from heli3dof.config.scenario_schema import load_scenario
 from heli3dof.config.study_schema import load_study
 from heli3dof.experiment.build import build_loop
 from heli3dof.sim.master import COLUMN, Loop, Result, run_loop, run_loops

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from heli3dof.blocks.signals import PRBS, Chirp, Gusts, RateLimited, Steps, Sum
-from heli3dof.config.scenario import load_scenario
+from heli3dof.config.scenario_schema import load_scenario
 from heli3dof.errors import ConfigError
 from heli3dof.experiment.build import build_loop
 from heli3dof.paths import ROOT, SCENARIOS

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from heli3dof.config.keys import get_key, merge, parse_key, set_key
-from heli3dof.config.scenario import load_scenario, scenario_from_dict
+from heli3dof.config.scenario_schema import load_scenario, scenario_from_dict
 from heli3dof.config.study_schema import load_study
 from heli3dof.errors import ConfigError
 from heli3dof.paths import ROOT, SCENARIOS

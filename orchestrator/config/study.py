@@ -33,7 +33,8 @@ import numpy as np
 from ..errors import ConfigError
 from ..sim.metrics import Metrics
 from .keys import merge, set_key
-from .scenario import Scenario, scenario_from_dict
+from .scenario import Scenario
+from .scenario_schema import scenario_from_dict
 from .table import is_number
 
 DISTRIBUTIONS = ("normal", "uniform")

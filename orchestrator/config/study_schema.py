@@ -17,7 +17,8 @@ from .._toml import read_toml
 from ..errors import ConfigError
 from ..model.variables import parameter_names
 from .keys import PATH_KEYS, get_key, merge, parse_key, resolve_path_value, set_key
-from .scenario import NAME_PATTERN, Scenario, scenario_from_dict
+from .scenario import NAME_PATTERN, Scenario
+from .scenario_schema import scenario_from_dict
 from .study import (
     DEFAULT_METRICS,
     DESIGN_MODES,
@@ -47,7 +48,7 @@ def load_study(path: str | Path, changes: Mapping[str, Any] | None = None) -> St
     """Read and validate a study file (see docs/batch.md), with `changes` (dotted key -> value):
     keys of the study schema (`monte_carlo.runs`) change the file, other keys (`stop_time`,
     `disturbance.0.value`) change the base scenario, before [set], [matrix] and the cases."""
-    from .scenario import find_scenario
+    from .scenario_schema import find_scenario
 
     file = find_scenario(path)
     data = read_toml(file, "study file (.toml)")

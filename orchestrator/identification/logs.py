@@ -165,7 +165,7 @@ def make_log(scenario: str | Path, out: str | Path, *, fmu: str | Path | None = 
     `overrides` on top. The controller keeps the scenario's design set (a real experiment designs
     on the prior). `seed` and `noise_std` (rad) replace the sensor's.
     """
-    from ..config.scenario import load_scenario
+    from ..config.scenario_schema import load_scenario
     from ..experiment.run import run_scenario
     from ..output.results import write_csv
 

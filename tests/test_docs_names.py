@@ -1,0 +1,47 @@
+"""Every dotted name `heli3dof.x.y` the README and the docs mention exists: a module that imports,
+or an attribute of one (the layout moves modules; the pages must follow)."""
+
+from __future__ import annotations
+
+import importlib
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGES = [ROOT / "README.md", ROOT / "benchmarks" / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+NAME = re.compile(r"\bheli3dof(?:\.[A-Za-z_][A-Za-z0-9_]*)+")
+
+
+def _names() -> list[tuple[str, str]]:
+    out = []
+    for page in PAGES:
+        for name in sorted(set(NAME.findall(page.read_text()))):
+            out.append((page.relative_to(ROOT).as_posix(), name))
+    return out
+
+
+def _resolve(name: str) -> object:
+    parts = name.split(".")
+    for n in range(len(parts), 0, -1):
+        try:
+            obj: object = importlib.import_module(".".join(parts[:n]))
+        except ModuleNotFoundError:
+            continue
+        for attr in parts[n:]:
+            obj = getattr(obj, attr)
+        return obj
+    raise ModuleNotFoundError(name)
+
+
+def test_the_pages_mention_names() -> None:
+    assert len(_names()) > 20  # the check below has something to check
+
+
+@pytest.mark.parametrize(("page", "name"), _names())
+def test_dotted_name_exists(page: str, name: str) -> None:
+    try:
+        _resolve(name)
+    except (ModuleNotFoundError, AttributeError) as exc:
+        pytest.fail(f"{page} names {name}, which does not exist ({exc})")
