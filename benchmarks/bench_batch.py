@@ -159,26 +159,48 @@ PLANT_SWAP = ROOT / "scenarios" / "studies" / "plant-swap.toml"
 SMALL_STUDY_TARGET = 0.65
 
 
+def _busy_cpu_s() -> float:
+    """CPU seconds the whole machine has spent busy since boot (/proc/stat: all but idle and iowait)."""
+    with open("/proc/stat") as f:
+        fields = [int(x) for x in f.readline().split()[1:9]]
+    return (sum(fields) - fields[3] - fields[4]) / os.sysconf("SC_CLK_TCK")
+
+
+def _own_cpu_s() -> float:
+    """CPU seconds of this process and of its finished children (the batch's workers)."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def plant_swap(repeats: int, work: Path) -> dict[str, Any]:
     """The shipped plant-swap study (8 runs, 4 plants) with 1 and with 2 workers, interleaved:
-    the whole `run_batch` call (worker start-up included), and how busy each worker was."""
+    the whole `run_batch` call (worker start-up included), how busy each worker was, the longest
+    single run, and the CPUs that other processes took meanwhile (the machine is shared)."""
+    import time
+
     from heli3dof.batch import run_batch
     from heli3dof.study import load_study
 
     samples: dict[int, list[dict[str, Any]]] = {1: [], 2: []}
     for rep in range(repeats):
         for workers in (1, 2):
+            busy0, own0, t0 = _busy_cpu_s(), _own_cpu_s(), time.perf_counter()
             o = run_batch(load_study(PLANT_SWAP), work / f"swap-{workers}-{rep}", workers=workers,
                           progress=False, figures=False)
+            wall = time.perf_counter() - t0
+            foreign = max(0.0, (_busy_cpu_s() - busy0) - (_own_cpu_s() - own0)) / wall
             assert o.computed == o.runs and not o.failed, o.statuses
             samples[workers].append({"total_s": o.elapsed, "compute_s": o.compute_time, "tasks": o.tasks,
                                      "task_size": o.task_size, "workers_used": len(o.worker_tasks),
                                      "worker_tasks": sorted(o.worker_tasks.values()),
-                                     "utilisation": o.utilisation})
+                                     "worker_busy_s": sorted(o.worker_busy_s.values()),
+                                     "utilisation": o.utilisation, "other_cpus": foreign})
             print(f"  plant-swap, {workers} worker(s), rep {rep + 1}: {o.elapsed:.2f} s in all, "
                   f"{o.compute_time:.2f} s computing, tasks per worker {sorted(o.worker_tasks.values())}, "
-                  f"utilisation {o.utilisation:.2f}", flush=True)
-    med = {w: {k: statistics.median(x[k] for x in s) for k in ("total_s", "compute_s", "utilisation")}
+                  f"busy {', '.join(f'{b:.2f}' for b in sorted(o.worker_busy_s.values()))} s, utilisation "
+                  f"{o.utilisation:.2f}, other processes {foreign:.2f} CPUs", flush=True)
+    med = {w: {k: statistics.median(x[k] for x in s) for k in ("total_s", "compute_s", "utilisation",
+                                                                 "other_cpus")}
            for w, s in samples.items()}
     return {"runs": 8, "repetitions": repeats, "median": {str(w): v for w, v in med.items()},
             "ratio_total": med[2]["total_s"] / med[1]["total_s"],
@@ -332,12 +354,24 @@ def markdown(r: dict[str, Any]) -> str:
                   f"task, {last['tasks']} tasks), so both workers get work "
                   f"(tasks per worker {last['worker_tasks']}; `batch.json` records `worker_tasks`, "
                   "`worker_busy_s` and `worker_utilisation`).", "",
-                  "| workers | s in all | s computing | worker utilisation |",
-                  "| ---: | ---: | ---: | ---: |",
-                  f"| 1 | {m1['total_s']:.2f} | {m1['compute_s']:.2f} | {m1['utilisation']:.2f} |",
-                  f"| 2 | {m2['total_s']:.2f} | {m2['compute_s']:.2f} | {m2['utilisation']:.2f} |", "",
+                  "| workers | s in all | s computing | worker utilisation | CPUs taken by other processes |",
+                  "| ---: | ---: | ---: | ---: | ---: |",
+                  f"| 1 | {m1['total_s']:.2f} | {m1['compute_s']:.2f} | {m1['utilisation']:.2f} | "
+                  f"{m1.get('other_cpus', float('nan')):.2f} |",
+                  f"| 2 | {m2['total_s']:.2f} | {m2['compute_s']:.2f} | {m2['utilisation']:.2f} | "
+                  f"{m2.get('other_cpus', float('nan')):.2f} |", "",
                   f"2 workers / 1 worker: {swap['ratio_total']:.2f} of the wall time in all, "
                   f"{swap['ratio_compute']:.2f} of the computing time."]
+        pairs = list(zip(swap["samples"]["1"], swap["samples"]["2"], strict=True))
+        if pairs and "other_cpus" in pairs[0][1]:
+            lines += ["", "Each repetition (2 workers / 1 worker, wall time in all; CPUs that other "
+                          "processes took during the 1-worker and the 2-worker batch; the two workers' "
+                          "busy seconds):", "",
+                      "| rep | ratio | other CPUs, 1 worker | other CPUs, 2 workers | busy s per worker |",
+                      "| ---: | ---: | ---: | ---: | --- |"]
+            for n, (a, b) in enumerate(pairs, 1):
+                lines.append(f"| {n} | {b['total_s'] / a['total_s']:.2f} | {a['other_cpus']:.2f} | "
+                             f"{b['other_cpus']:.2f} | {', '.join(f'{x:.2f}' for x in b['worker_busy_s'])} |")
         sm = swap.get("machine")
         if sm:
             lines += ["", f"Measured {sm['date']}, load average at start "
@@ -366,6 +400,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="JSON file (the .md beside it)")
     parser.add_argument("--only-plant-swap", action="store_true",
                         help="measure the plant-swap section alone and update it in the existing results")
+    parser.add_argument("--swap-repeats", type=int, default=3, metavar="N",
+                        help="interleaved repetitions of the plant-swap section (default 3; median)")
     parser.add_argument("--memory-child", type=int, metavar="RUNS", help=argparse.SUPPRESS)
     parser.add_argument("--workers", type=int, default=2, help=argparse.SUPPRESS)
     parser.add_argument("--work", help=argparse.SUPPRESS)
@@ -385,7 +421,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.only_plant_swap:
         results = json.loads(out.read_text())
         with tempfile.TemporaryDirectory(prefix="heli3dof-bench-batch-") as tmp:
-            results["plant_swap"] = plant_swap(1 if quick else 3, Path(tmp))
+            results["plant_swap"] = plant_swap(1 if quick else args.swap_repeats, Path(tmp))
         results["plant_swap"]["machine"] = machine
         results["targets"] = verdicts([x for x in results["targets"] if x["key"] != "plant_swap_2_vs_1"]
                                       + [swap_target(results["plant_swap"])])
@@ -396,7 +432,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="heli3dof-bench-batch-") as tmp:
         work = Path(tmp)
         print("plant-swap: 8 runs, 1 and 2 workers", flush=True)
-        swap = plant_swap(1 if quick else 3, work)
+        swap = plant_swap(1 if quick else args.swap_repeats, work)
         runs, stop, repeats = (192, 2.0, 1) if quick else (960, 5.0, 3)
         print(f"throughput: {runs} runs of {stop:g} s, {repeats} repetition(s)", flush=True)
         t = throughput(runs, stop, repeats, work)

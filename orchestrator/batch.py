@@ -28,7 +28,8 @@ at a time so that only the slow run is marked; a worker that dies or hangs in na
 replaced and its runs are retried alone.
 
 Backends: `process` (default): spawned worker processes, one thread each, replaced every
-`batch.recycle_after` tasks; `dask`: dask.distributed (optional extra `heli3dof[dask]`), a
+`batch.recycle_after` tasks (those of a fresh folder start, and import what a task needs, while
+the main process prepares the batch); `dask`: dask.distributed (optional extra `heli3dof[dask]`), a
 LocalCluster of worker processes or an existing scheduler (`scheduler="tcp://host:8786"`);
 `workers=0` with `process` runs everything in this process (for debugging).
 """
@@ -429,12 +430,14 @@ def _quick_exit() -> None:
 
 def _worker_main(conn: Any, study: Study, settings: Settings) -> None:
     """A pool worker: tasks in, results out, until told to stop or the main process goes away.
-    It says when it is ready (its imports done: they are most of its start-up). Ctrl-C is the
+    It says when it is ready (its imports done, those of a task too: they are most of its
+    start-up, paid while the main process prepares the batch). Ctrl-C is the
     main process's to handle (it stops the workers): a worker ignores it, so that an interrupt
     never becomes a run's recorded failure."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _warm_up()
     try:
         conn.send(("ready", os.getpid()))
     except (BrokenPipeError, OSError):
@@ -504,9 +507,17 @@ class ProcessBackend:
         child.close()
         return _Slot(process, parent)
 
+    def start(self) -> ProcessBackend:
+        """Start the workers without waiting for them: they import while this process prepares
+        the batch (the FMUs, the run keys), so that their start-up is not paid after it."""
+        if not self.slots:
+            self.slots = [self._start() for _ in range(self.workers)]
+        return self
+
     def __enter__(self) -> ProcessBackend:
-        """Start the workers and wait until each is ready (so that `run` times computing only)."""
-        self.slots = [self._start() for _ in range(self.workers)]
+        """Start the workers (unless `start` did) and wait until each is ready (so that `run`
+        times computing only)."""
+        self.start()
         for slot in self.slots:
             if not slot.conn.poll(300):
                 raise Heli3DoFError("a batch worker process did not start within 300 s")
@@ -636,6 +647,7 @@ class ProcessBackend:
 def _warm_up() -> int:
     """Import what a task needs (most of a worker's start-up)."""
     import heli3dof.master  # noqa: F401
+    import heli3dof.recording  # noqa: F401
     import heli3dof.scenario  # noqa: F401
 
     return os.getpid()
@@ -985,6 +997,11 @@ def run_costs(study: Study) -> list[float]:
     return [per_cell[i // study.n_samples] for i in range(study.n_runs)]
 
 
+def pool_size(runs: int, workers: int, group_size: int) -> int:
+    """Worker processes for `runs` runs: `workers`, but no more than there are tasks."""
+    return min(workers, max(1, math.ceil(runs / task_size(runs, workers, group_size))))
+
+
 def longest_first(tasks: Iterable[Task], costs: Sequence[float]) -> list[Task]:
     """The tasks by decreasing estimated cost (ties keep their order)."""
     return sorted(tasks, key=lambda t: -sum(costs[i] for i, _ in t.items))
@@ -1019,14 +1036,23 @@ def run_batch(study: Study, out: Path, workers: int = 1, backend: str = "process
         store = ResultStore(folder)
     except OSError as exc:
         raise Heli3DoFError(f"cannot write the results into {folder}: {exc}") from None
-    digests = prepare(study)
-    keys = [run_key(study, i, digests) for i in range(study.n_runs)]
-    todo = [(store.status(k) is None) or (retry_failed and store.status(k) in FAILED) for k in keys]
-    computed = sum(todo)
     settings = Settings(str(folder / "traces") if study.output.traces else None)
-    if settings.trace_dir:
-        Path(settings.trace_dir).mkdir(exist_ok=True)
-    _copy_study(study, folder)
+    # A fresh folder: every run is to do, so the pool is known already; its workers start (spawn,
+    # imports) while this process prepares the batch, instead of after it.
+    early = (ProcessBackend(study, settings, pool_size(study.n_runs, workers, study.batch.group_size)).start()
+             if backend == "process" and workers > 0 and study.n_runs > 0 and not store.index else None)
+    try:
+        digests = prepare(study)
+        keys = [run_key(study, i, digests) for i in range(study.n_runs)]
+        todo = [(store.status(k) is None) or (retry_failed and store.status(k) in FAILED) for k in keys]
+        computed = sum(todo)
+        if settings.trace_dir:
+            Path(settings.trace_dir).mkdir(exist_ok=True)
+        _copy_study(study, folder)
+    except BaseException:
+        if early is not None:
+            early.__exit__()
+        raise
 
     engine: Any
     if backend == "dask":
@@ -1034,8 +1060,8 @@ def run_batch(study: Study, out: Path, workers: int = 1, backend: str = "process
     elif workers <= 0:
         engine = InlineBackend(study, settings)
     else:
-        n_tasks = math.ceil(computed / task_size(computed, workers, study.batch.group_size))
-        engine = ProcessBackend(study, settings, min(workers, max(1, n_tasks)))
+        engine = early or ProcessBackend(study, settings,
+                                         pool_size(computed, workers, study.batch.group_size))
     statuses: dict[str, int] = {}
     for k, t in zip(keys, todo, strict=True):
         if not t:
@@ -1080,6 +1106,8 @@ def run_batch(study: Study, out: Path, workers: int = 1, backend: str = "process
                 engine.run(longest_first(_tasks(keys, todo, size), run_costs(study)), done)
                 compute_time = time.perf_counter() - started
     finally:
+        if early is not None:
+            early.__exit__()  # a no-op once `with engine` has stopped it
         if bar is not None:
             bar.close()
     elapsed = time.perf_counter() - start

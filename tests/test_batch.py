@@ -286,6 +286,9 @@ plant.variables = {{ V_f = "u_front", elevation = "eps" }}
     for missing in ("input V_b", "input w_d", "output pitch", "output travel_rate"):
         assert f"missing {missing}" in message, message
     assert "V_f (mapped" not in message and not (tmp_path / "unfit" / "summary.csv").exists()
+    import multiprocessing
+
+    assert multiprocessing.active_children() == []  # the workers started early are stopped
 
 
 def test_summary_parquet_traces_and_figures(fifty: tuple[Path, bytes], tmp_path: Path) -> None:
