@@ -27,7 +27,8 @@ its status and message, and the batch goes on. A group that exceeds its time is 
 at a time so that only the slow run is marked; a worker that dies or hangs in native code is
 replaced and its runs are retried alone.
 
-Backends: `process` (default): spawned worker processes, one thread each, replaced every
+Backends: `process` (default): worker processes (forked on Linux while this process has no other
+thread, else spawned), one thread each, replaced every
 `batch.recycle_after` tasks (those of a fresh folder start, and import what a task needs, while
 the main process prepares the batch); `dask`: dask.distributed (optional extra `heli3dof[dask]`), a
 LocalCluster of worker processes or an existing scheduler (`scheduler="tcp://host:8786"`);
@@ -428,7 +429,22 @@ def _quick_exit() -> None:
     os._exit(0)
 
 
-def _worker_main(conn: Any, study: Study, settings: Settings) -> None:
+def _forget_parent() -> None:
+    """In a forked worker: drop the exit handlers it inherited (they would remove the main
+    process's extracted FMUs) and the main process's plant instances and designs (a worker builds
+    its own; the inherited ones are kept referenced, never finalised here)."""
+    import atexit
+
+    global _STATE
+    atexit._clear()
+    _INHERITED.append(_STATE)
+    _STATE = _WorkerState()
+
+
+_INHERITED: list[Any] = []
+
+
+def _worker_main(conn: Any, study: Study, settings: Settings, forked: bool = False) -> None:
     """A pool worker: tasks in, results out, until told to stop or the main process goes away.
     It says when it is ready (its imports done, those of a task too: they are most of its
     start-up, paid while the main process prepares the batch). Ctrl-C is the
@@ -437,6 +453,8 @@ def _worker_main(conn: Any, study: Study, settings: Settings) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if forked:
+        _forget_parent()
     _warm_up()
     try:
         conn.send(("ready", os.getpid()))
@@ -494,14 +512,24 @@ class ProcessBackend:
         import multiprocessing
 
         self.study, self.settings, self.workers = study, settings, max(1, workers)
-        self.context = multiprocessing.get_context("spawn")
+        self.multiprocessing = multiprocessing
         self.slots: list[_Slot] = []
         self._ids = 10**9
 
+    def _context(self) -> Any:
+        """fork on Linux while this process has no other thread (a worker then starts with this
+        process's imports done, in milliseconds instead of a fresh interpreter's ~0.3 s of CPU);
+        else spawn (a progress bar's monitor thread, a user's threads: fork would copy their locks)."""
+        if sys.platform == "linux" and threading.active_count() == 1:
+            return self.multiprocessing.get_context("fork")
+        return self.multiprocessing.get_context("spawn")
+
     def _start(self) -> _Slot:
-        parent, child = self.context.Pipe()
-        process = self.context.Process(target=_worker_main, args=(child, self.study, self.settings),
-                                       name="heli3dof-worker", daemon=True)
+        context = self._context()
+        parent, child = context.Pipe()
+        forked = context.get_start_method() == "fork"
+        process = context.Process(target=_worker_main, args=(child, self.study, self.settings, forked),
+                                  name="heli3dof-worker", daemon=True)
         with _single_threaded_children():
             process.start()
         child.close()
@@ -1037,8 +1065,8 @@ def run_batch(study: Study, out: Path, workers: int = 1, backend: str = "process
     except OSError as exc:
         raise Heli3DoFError(f"cannot write the results into {folder}: {exc}") from None
     settings = Settings(str(folder / "traces") if study.output.traces else None)
-    # A fresh folder: every run is to do, so the pool is known already; its workers start (spawn,
-    # imports) while this process prepares the batch, instead of after it.
+    # A fresh folder: every run is to do, so the pool is known already; its workers start (and
+    # import what a task needs) while this process prepares the batch, instead of after it.
     early = (ProcessBackend(study, settings, pool_size(study.n_runs, workers, study.batch.group_size)).start()
              if backend == "process" and workers > 0 and study.n_runs > 0 and not store.index else None)
     try:

@@ -351,3 +351,43 @@ def test_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
     proc = subprocess.run([sys.executable, "-m", "heli3dof.batch", str(tmp_path / "nope.toml")],
                           cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 2 and "nope.toml" in proc.stderr and "Traceback" not in proc.stderr
+
+
+FORKED = """
+import sys, threading
+from pathlib import Path
+from heli3dof.batch import ProcessBackend, run_batch
+from heli3dof.fmu_build import ensure_fmus
+from heli3dof.plant import _unzip
+from heli3dof.study import load_study
+
+if __name__ == "__main__":
+    fmu = ensure_fmus()[2]
+    extracted = Path(_unzip(str(fmu), fmu.stat().st_mtime))  # removed at this process's exit
+    study = load_study(sys.argv[1])
+    assert ProcessBackend(study, None, 1)._context().get_start_method() == "fork"
+    outcome = run_batch(study, Path(sys.argv[2]), workers=2, progress=False)
+    print(outcome.statuses, extracted.is_dir(), threading.active_count())
+"""
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="workers are forked on Linux only")
+def test_forked_workers_leave_the_main_process_its_exit_handlers(tmp_path: Path) -> None:
+    """Workers forked from a process that has extracted an FMU (its folder is removed by an exit
+    handler): they run their own exit handlers only, so the folder is still there after them."""
+    text = f"""
+name = "forked"
+base = "{BASE}"
+[set]
+stop_time = 0.2
+[matrix]
+"compensation.mode" = ["off", "exact"]
+[output]
+figures = false
+"""
+    script = tmp_path / "forked.py"
+    script.write_text(FORKED)
+    proc = subprocess.run([sys.executable, str(script), str(study_file(tmp_path, text, "forked")),
+                           str(tmp_path / "out")], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["{'ok':", "2}", "True", "1"], proc.stdout
