@@ -374,11 +374,16 @@ def markdown(r: dict[str, Any]) -> str:
                              f"{b['other_cpus']:.2f} | {', '.join(f'{x:.2f}' for x in b['worker_busy_s'])} |")
         sm = swap.get("machine")
         if sm:
+            other = max(m1.get("other_cpus", float("nan")), m2.get("other_cpus", float("nan")))
             lines += ["", f"Measured {sm['date']}, load average at start "
                           f"{', '.join(f'{x:.2f}' for x in sm['load_average'])} on {sm['cpus_usable']} "
-                          "CPUs: with the machine shared (a load above the CPU count), two workers get "
-                          "less than a core each and the ratio says more about the load than about the "
-                          "scheduling."]
+                          f"CPUs (it lags by a minute); other processes took {other:.2f} CPUs (median) "
+                          "during the batches (busy time in /proc/stat minus that of this process and its "
+                          "workers). With one other CPU-bound process on the machine, two workers share "
+                          "one free core, and the ratio says more about the load than about the "
+                          "scheduling. Workers are forked with the main process's imports done and start "
+                          "while it prepares the batch: 's in all' minus 's computing' is the preparation, "
+                          "the keys and the start-up together."]
     lines += ["", "## Targets", "", "| target | value | wanted | verdict |", "| --- | ---: | ---: | --- |"]
     for x in r["targets"]:
         unit = " MB" if "rss" in x["key"] else ""
