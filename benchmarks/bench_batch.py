@@ -86,9 +86,9 @@ def study_text(name: str, runs: int, stop_time: float, onset: float) -> str:
 
 def max_rss_mb() -> float:
     """Peak RSS of this process (VmHWM: ru_maxrss would include the parent's peak, see batch.py)."""
-    from heli3dof.studies.batch import _max_rss_kb
+    from heli3dof.studies.worker import max_rss_kb
 
-    return _max_rss_kb() / 1024.0
+    return max_rss_kb() / 1024.0
 
 
 def machine_info() -> dict[str, Any]:

@@ -164,7 +164,7 @@ LAZY_COMMANDS = (
      "its count and one run.",
      ("1: some runs failed (error, exception, timeout, crashed; diverged runs are results)",
       "130: interrupted (finished runs are on disk; run the same command again)"),
-     ".studies.batch", "add_batch_arguments", "batch_main"),
+     ".studies.command", "add_batch_arguments", "batch_main"),
 )
 
 

@@ -208,7 +208,7 @@ def test_info_lists_parameters_types_and_platforms(fmus: dict[int, str],
 
 
 def test_task_size_spreads_small_studies_over_every_worker() -> None:
-    from heli3dof.studies.batch import task_size
+    from heli3dof.studies.schedule import task_size
 
     assert task_size(8, 2, 16) == 1          # plant-swap: 8 tasks, both workers busy
     assert task_size(18, 2, 16) == 3         # 6 tasks of 3 (was 16 + 2)

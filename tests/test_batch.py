@@ -22,7 +22,8 @@ from heli3dof.experiment.run import run_scenario
 from heli3dof.fmu.third_party import PYTHON_PLANT_VARIABLES
 from heli3dof.paths import ROOT, SCENARIOS
 from heli3dof.sim.metrics import compute_metrics
-from heli3dof.studies.batch import add_batch_arguments, batch_main, run_batch
+from heli3dof.studies.batch import run_batch
+from heli3dof.studies.command import add_batch_arguments, batch_main
 
 BASE = SCENARIOS / "paper-exact.toml"
 #: A 50-run study: 2 compensation modes x 25 Monte Carlo plants (mass, thrust factor), 3 s each.
@@ -103,7 +104,7 @@ def test_killed_and_resumed_batch_gives_the_same_summary(fifty: tuple[Path, byte
     path, reference = fifty
     slow = study_file(tmp_path, path.read_text() + "[batch]\ngroup_size = 1\n", "slow")  # 50 tasks
     parts = tmp_path / "out" / "fifty" / "parts"
-    command = [sys.executable, "-m", "heli3dof.studies.batch", str(slow), "--workers", "1", "--out",
+    command = [sys.executable, "-m", "heli3dof", "batch", str(slow), "--workers", "1", "--out",
                str(tmp_path / "out"), "--quiet", "--no-figures"]
     proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     limit = time.monotonic() + 120
@@ -198,16 +199,16 @@ def test_a_worker_that_dies_is_replaced_and_only_its_run_is_marked(fifty: tuple[
 
 
 def test_an_exception_in_a_run_is_recorded(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from heli3dof.studies.batch import _WorkerState
+    from heli3dof.studies.worker import WorkerState
 
-    original = _WorkerState.loop
+    original = WorkerState.loop
 
     def failing(self: Any, scenario: Any) -> Any:
         if scenario.compensation == "off":
             raise RuntimeError("a bug in the blocks")
         return original(self, scenario)
 
-    monkeypatch.setattr(_WorkerState, "loop", failing)
+    monkeypatch.setattr(WorkerState, "loop", failing)
     study = load_study(study_file(tmp_path, FAILING.replace('"plant.fmu" = ["builtin", "no/such/plant.fmu"]',
                                                             '"compensation.mode" = ["off", "exact"]'), "bug"))
     outcome = run_batch(study, tmp_path, workers=0, progress=False)
@@ -349,7 +350,7 @@ def test_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
     with pytest.raises(Heli3DoFError, match=r"pip install 'heli3dof\[dask\]'"):
         batch_main(parser.parse_args([str(path), "--backend", "dask", "--out", str(tmp_path / "d"), "--quiet",
                                       "--retry-failed"]))
-    proc = subprocess.run([sys.executable, "-m", "heli3dof.studies.batch", str(tmp_path / "nope.toml")],
+    proc = subprocess.run([sys.executable, "-m", "heli3dof", "batch", str(tmp_path / "nope.toml")],
                           cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 2 and "nope.toml" in proc.stderr and "Traceback" not in proc.stderr
 

@@ -1,5 +1,7 @@
 """Every dotted name `heli3dof.x.y` the README and the docs mention exists: a module that imports,
-or an attribute of one (the layout moves modules; the pages must follow)."""
+or an attribute of one; a function or class is named where it is defined, not where it is
+imported (the package's own API names aside), so that a reader who opens that module finds it.
+The layout moves modules; the pages must follow."""
 
 from __future__ import annotations
 
@@ -30,7 +32,12 @@ def _resolve(name: str) -> object:
         except ModuleNotFoundError:
             continue
         for attr in parts[n:]:
-            obj = getattr(obj, attr)
+            owner, obj = obj, getattr(obj, attr)
+            defined = getattr(obj, "__module__", None)
+            where = getattr(owner, "__name__", defined)
+            # the package itself re-exports the API on purpose (heli3dof.run, heli3dof.Result)
+            if callable(obj) and defined is not None and where != "heli3dof" and defined != where:
+                raise AttributeError(f"{attr} is defined in {defined}")
         return obj
     raise ModuleNotFoundError(name)
 

@@ -34,7 +34,7 @@ from ..atomic import atomic_file, atomic_write
 from ..config.study import METRICS, Study
 
 if TYPE_CHECKING:
-    from .batch import ResultStore
+    from .store import ResultStore
 
 FIXED = ("run", "run_id", "cell", "sample")
 RESULT = ("status", "message")
