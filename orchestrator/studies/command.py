@@ -73,8 +73,8 @@ def batch_main(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """`python -m heli3dof.studies.batch STUDY ...` (the same as `heli3dof batch`)."""
-    parser = argparse.ArgumentParser(prog="python -m heli3dof.studies.batch", description=__doc__,
+    """`python -m heli3dof.studies.command STUDY ...` (the same as `heli3dof batch`)."""
+    parser = argparse.ArgumentParser(prog="python -m heli3dof.studies.command", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     add_batch_arguments(parser)
     args = parser.parse_args(argv)
