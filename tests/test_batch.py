@@ -374,9 +374,9 @@ if __name__ == "__main__":
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="workers are forked on Linux only")
-def test_forked_workers_leave_the_main_process_its_exit_handlers(tmp_path: Path) -> None:
-    """Workers forked from a process that has extracted an FMU (its folder is removed by an exit
-    handler): they run their own exit handlers only, so the folder is still there after them."""
+def test_forked_workers_leave_the_main_process_its_extracted_fmu(tmp_path: Path) -> None:
+    """Workers forked from a process that has extracted an FMU (its folder is removed at its
+    exit): a worker removes only the folders it extracted, so the folder is still there after them."""
     text = f"""
 name = "forked"
 base = "{BASE}"
@@ -393,3 +393,35 @@ figures = false
                            str(tmp_path / "out")], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split() == ["{'ok':", "2}", "True", "1"], proc.stdout
+
+
+@pytest.mark.parametrize("workers", [0, 2])
+def test_a_batch_leaves_no_extracted_fmu_behind(tmp_path: Path, workers: int) -> None:
+    """Every process of a batch (the main one, and workers that end with os._exit) removes the
+    folders it extracted FMUs into: none is left in the temporary folder afterwards."""
+    text = f"""
+name = "clean"
+base = "{BASE}"
+[set]
+stop_time = 0.2
+[matrix]
+"compensation.mode" = ["off", "exact"]
+[[case]]
+name = "fmi2"
+set = {{ plant = {{ fmu = "builtin" }} }}
+[[case]]
+name = "fmi3"
+set = {{ plant = {{ fmu = "builtin-fmi3" }} }}
+[output]
+figures = false
+"""
+    temp = tmp_path / "tmp"
+    temp.mkdir()
+    study = study_file(tmp_path, text, "clean")
+    proc = subprocess.run([sys.executable, "-m", "heli3dof", "batch", str(study), "--workers", str(workers),
+                           "--out", str(tmp_path / "out"), "--quiet"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300, env={**os.environ, "TMPDIR": str(temp)})
+    assert proc.returncode == 0, proc.stderr
+    with open(tmp_path / "out" / "clean" / "summary.csv") as f:
+        assert [row["status"] for row in csv.DictReader(f)] == ["ok"] * 4
+    assert sorted(p.name for p in temp.iterdir() if p.name.startswith("heli3dof-fmu-")) == []

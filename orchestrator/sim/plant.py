@@ -11,6 +11,7 @@ from __future__ import annotations
 import atexit
 import ctypes
 import functools
+import os
 import shutil
 import tempfile
 from collections.abc import Mapping, Sequence
@@ -47,12 +48,29 @@ def resolve_fmu(spec: str | Path, base: Path | None = None) -> Path:
     return path
 
 
+#: The folders this process extracted FMUs into, with the id of the process that made each (a
+#: forked worker inherits the list; it removes only its own).
+_EXTRACTED: list[tuple[int, str]] = []
+
+
 @functools.cache
 def _unzip(path: str, mtime: float) -> str:
     """Extract an FMU once per process (again when the file changes); removed at exit."""
     folder = tempfile.mkdtemp(prefix="heli3dof-fmu-")
-    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    if not _EXTRACTED:
+        atexit.register(remove_extracted)
+    _EXTRACTED.append((os.getpid(), folder))
     return extract(path, folder)
+
+
+def remove_extracted() -> None:
+    """Remove the folders this process extracted FMUs into (at exit, or before a worker leaves
+    with os._exit); those of the process it was forked from stay."""
+    me = os.getpid()
+    for owner, folder in _EXTRACTED:
+        if owner == me:
+            shutil.rmtree(folder, ignore_errors=True)
+    _EXTRACTED[:] = [(owner, folder) for owner, folder in _EXTRACTED if owner != me]
 
 
 def check_interface(md: ModelDescription, variable_map: Mapping[str, str],

@@ -64,26 +64,18 @@ class InlineBackend:
 
 
 def _quick_exit() -> None:
-    """End a worker told to stop: its exit handlers (the extracted FMU folders are removed), then
-    out at once, without the interpreter's teardown of every module (about a second of the
-    batch's wall time per worker on a loaded machine; the results are already sent)."""
-    import atexit
+    """End a worker told to stop: the FMU folders it extracted are removed, then out at once,
+    without the interpreter's teardown of every module (about a second of the batch's wall time
+    per worker on a loaded machine; the results are already sent)."""
+    from ..sim.plant import remove_extracted
 
-    atexit._run_exitfuncs()
+    remove_extracted()
     for stream in (sys.stdout, sys.stderr):
         with contextlib.suppress(Exception):
             stream.flush()
     os._exit(0)
 
 
-def _forget_parent() -> None:
-    """In a forked worker: drop the exit handlers it inherited (they would remove the main
-    process's extracted FMUs) and the main process's plant instances and designs (a worker builds
-    its own; the inherited ones are kept referenced, never finalised here)."""
-    import atexit
-
-    atexit._clear()
-    forget_inherited_state()
 
 
 def _worker_main(conn: Any, study: Study, settings: Settings, forked: bool = False) -> None:
@@ -95,8 +87,8 @@ def _worker_main(conn: Any, study: Study, settings: Settings, forked: bool = Fal
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if forked:
-        _forget_parent()
+    if forked:  # the main process's plant instances and designs are not this worker's
+        forget_inherited_state()
     warm_up()
     try:
         conn.send(("ready", os.getpid()))
