@@ -20,6 +20,7 @@ run folders, figures, SSP), `experiment` (a scenario's loop and its run), `studi
 from __future__ import annotations
 
 import sys as _sys
+import typing as _typing
 
 from .version import __version__
 
@@ -37,7 +38,30 @@ __all__ = [
     "batch", "build_fmu", "design", "identify", "load_scenario", "load_study", "run",
 ]
 
-from .api import Result, batch, build_fmu, design, identify, load_scenario, load_study, run  # noqa: E402
-from .config.scenario import Scenario  # noqa: E402
-from .controller.design import Design  # noqa: E402
 from .errors import ConfigError, DesignError, FMUError, Heli3DoFError  # noqa: E402
+
+#: The API's other names and the modules that hold them, imported on first use (PEP 562): the
+#: command (`heli3dof --help`, a Ctrl-C while it starts) does not pay for numpy and the design
+#: code before it needs them.
+_LAZY = {"Result": "api", "batch": "api", "build_fmu": "api", "design": "api", "identify": "api",
+         "load_scenario": "api", "load_study": "api", "run": "api", "Scenario": "config.scenario",
+         "Design": "controller.design"}
+
+if _typing.TYPE_CHECKING:
+    from .api import Result, batch, build_fmu, design, identify, load_scenario, load_study, run
+    from .config.scenario import Scenario
+    from .controller.design import Design
+
+
+def __getattr__(name: str) -> object:
+    if name not in _LAZY:
+        raise AttributeError(f"module 'heli3dof' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY})

@@ -68,3 +68,23 @@ def test_a_cached_design_is_the_fresh_one(monkeypatch: pytest.MonkeyPatch, tmp_p
     same(lq_servo(model, sample_time=2e-3), fresh[0])
     assert lq_servo(model, sample_time=3e-3).sample_time == 3e-3  # other inputs, other entry
     assert len(list(tmp_path.glob("*.pickle"))) == 3
+
+
+def test_help_and_import_load_no_numerical_library() -> None:
+    """`import heli3dof` (the API is imported on first use) and `heli3dof --help` (the subcommands'
+    arguments only) load no scipy, python-control, matplotlib or pandas: the command answers at
+    once, and a Ctrl-C while it starts meets main()'s handler rather than an import."""
+    probe = """
+import sys, heli3dof
+first = sorted(m for m in ("numpy", "scipy", "fmpy") if m in sys.modules)
+from heli3dof.cli import main
+try:
+    main(["--help"])
+except SystemExit:
+    pass
+heavy = sorted(m for m in sys.modules if m.split(".")[0] in {"scipy", "control", "matplotlib", "pandas"})
+print(first, heavy, callable(heli3dof.run), file=sys.stderr)
+"""
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120,
+                         check=True)
+    assert out.stderr.strip() == "[] [] True", out.stderr

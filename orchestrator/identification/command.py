@@ -12,8 +12,6 @@ from ..errors import ConfigError
 from ..paths import MODELS as MODELS_DIR
 from ..paths import RESULTS
 from .groups import MODELS
-from .identify import identify
-from .report import plot_fit, report_text, write_parameter_set
 
 
 def _parse_fixes(items: Sequence[str] | None) -> dict[str, float]:
@@ -63,6 +61,9 @@ _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
 def identify_main(args: argparse.Namespace) -> int:
     """`heli3dof identify`: fit, write the set and the figure, print the report."""
+    from .identify import identify  # the fit (scipy) only when the command runs, not for --help
+    from .report import plot_fit, report_text, write_parameter_set
+
     name = args.name or (Path(args.out).stem if args.out else "identified")
     if not _NAME.match(name):
         raise ConfigError(None, "--name", name,
