@@ -21,12 +21,12 @@ loop (`heli3dof.monolithic`) shares, so the two differ only by the plant's integ
 from __future__ import annotations
 
 import math
+import pickle
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
-from numpy._core.umath import clip  # type: ignore[attr-defined]  # the ufunc; np.clip's wrapper costs 2 us
 
 from .blocks import Compensator, DisturbanceObserver, LQServo, Reference, Saturation, Sensor, Signal
 from .compiled import CompiledLoop, compile_loop, noise_block
@@ -198,12 +198,15 @@ class MemoryRecorder:
 
     def rows_for(self, start: int, m: int) -> np.ndarray | None:
         """Where samples start ... start + m - 1 go when every one is kept (the master writes them
-        there itself, saving a copy); None otherwise (then `add`)."""
+        there itself, saving a copy, then says with `commit` how many it wrote); None otherwise
+        (then `add`)."""
         if self.every > 1:
             return None
-        rows = self._allocate()[self.count:self.count + m]
-        self.count += m
-        return rows
+        return self._allocate()[self.count:self.count + m]
+
+    def commit(self, m: int) -> None:
+        """The master has written m samples into the rows of `rows_for`."""
+        self.count += max(0, m)
 
     def add(self, start: int, rows: np.ndarray) -> None:
         self._allocate()
@@ -263,10 +266,12 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
     use_native = engine != "python" and not (why := _kernel_refusal(plants, loops, compiled)) and R > 0
     if engine == "native" and not use_native:
         raise ValueError(f"run_loops: the native kernel cannot run these loops: {why}")
-    step = _native_engine(state) if use_native else _python_engine(state)
-    metrics = [OnlineMetrics(n, Ts, record_every) for _ in loops]
     exo_source = _Exogenous(loops)
     noise = _Noise(compiled, state.q)
+    if use_native:
+        return _run_native(state, recorders, record_every, exo_source, noise)
+    step = _python_engine(state)
+    metrics = [OnlineMetrics(n, Ts, record_every) for _ in loops]
     chunk = int(min(CHUNK_MAX, max(CHUNK_MIN, CHUNK_BYTES // (8 * L.width * max(R, 1)))))
     chunk = min(chunk, n)
     rows = np.zeros((R, chunk, L.width))
@@ -299,16 +304,22 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
                     target = place(k0, m) if place is not None else None
                     if target is not None:
                         _signals(w, times[:m], compiled[i], target)
+                        recorders[i].commit(m)  # type: ignore[attr-defined]
                     else:
                         recorders[i].add(k0, _signals(w, times[:m], compiled[i], signals[:m]))
         if (ended < n).all():
             break
 
+    return _finish(state, recorders, lambda i, status, message: metrics[i].finish(status, message))
+
+
+def _finish(state: _State, recorders: Sequence[Recorder], metrics: Any) -> list[Result]:
+    """The Results of the runs: each recorder's, with `metrics(i, status, message)`."""
     results = []
-    for i in range(R):
+    for i in range(len(recorders)):
         status, message = state.outcome(i)
         result = recorders[i].finish(status, message)
-        result.metrics = metrics[i].finish(status, message)
+        result.metrics = metrics(i, status, message)
         results.append(result)
     return results
 
@@ -407,14 +418,64 @@ class _State:
 Engine = Any  # (k0, count, exo, offset, offset_stride, rows) -> samples done
 
 
-def _native_engine(state: _State) -> Engine:
-    from .native import Kernel
+def _run_native(state: _State, recorders: Sequence[Recorder], record_every: int, exo_source: _Exogenous,
+                noise: _Noise) -> list[Result]:
+    """run_loops on the native kernel: it writes each recorded run's samples as the columns of
+    SIGNALS straight into the recorder's rows (or a scratch chunk the recorder copies from) and
+    keeps the metrics itself; Python only samples the time signals and the noise per chunk."""
+    from .metrics import FINAL_WINDOW, native_metrics
+    from .native import N_SIGNALS, Kernel
 
-    c = state.compiled[0]
-    kernel = Kernel(state.plants, c.layout, state.W, state.F, state.q, state.v_max, state.limits,
-                    state.hold_below, state.off_sample, c.quantised, state.Ts, state.n, state.ended,
-                    state.status, state.fmi_status, state.y_end)
-    return kernel.run
+    assert N_SIGNALS == len(SIGNALS)
+    c, R, n, Ts = state.compiled[0], len(state.loops), state.n, state.Ts
+    every = max(1, int(record_every))
+    kernel = Kernel(state.plants, c.layout, state.W, state.F, state.q, state.v_max,
+                    np.array([x.u0 for x in state.compiled], dtype=float),
+                    np.array([x.compensation_gain for x in state.compiled], dtype=float), state.limits,
+                    state.hold_below, state.off_sample, exo_source.index, c.quantised, c.observer, Ts, n,
+                    every, int(FINAL_WINDOW / (Ts * every)) + 4, state.ended, state.status,
+                    state.fmi_status, state.y_end)
+    try:
+        wants = [getattr(r, "wants_samples", True) for r in recorders]
+        places = [getattr(r, "rows_for", None) if w else None for r, w in zip(recorders, wants, strict=True)]
+        copied = [i for i in range(R) if wants[i]]  # runs that may need a scratch chunk
+        chunk = int(min(CHUNK_MAX, max(CHUNK_MIN, CHUNK_BYTES // (8 * N_SIGNALS * max(1, len(copied))))))
+        chunk = min(chunk, n)
+        exo = np.zeros((len(exo_source.sources), chunk, 7))
+        scratch: dict[int, np.ndarray] = {}
+        ended, dest = state.ended, kernel.dest
+        for k0 in range(0, n, chunk):
+            count = min(chunk, n - k0)
+            exo_source.fill_sources(exo, k0, count, Ts)
+            offset, stride = noise.offsets(count)
+            targets: dict[int, np.ndarray | None] = {}  # None: the recorder's own rows
+            for i in copied:
+                if ended[i] <= k0:
+                    dest[i] = 0
+                    continue
+                place = places[i]
+                target = place(k0, count) if place is not None else None
+                if target is None:
+                    target = scratch.get(i)
+                    if target is None:
+                        target = scratch[i] = np.empty((chunk, N_SIGNALS))
+                    targets[i] = target
+                else:
+                    targets[i] = None
+                dest[i] = target.ctypes.data
+            kernel.run(k0, count, exo, offset, stride)
+            for i, target in targets.items():
+                m = min(int(ended[i]), k0 + count) - k0
+                if target is None:
+                    recorders[i].commit(m)  # type: ignore[attr-defined]
+                elif m > 0:
+                    recorders[i].add(k0, target[:m])
+            if (ended < n).all():
+                break
+        return _finish(state, recorders, lambda i, status, message: native_metrics(
+            kernel.metrics[i], kernel.tails[i], n, Ts, every, status, message))
+    finally:
+        kernel.close()
 
 
 def _python_engine(state: _State) -> Engine:
@@ -448,6 +509,7 @@ def _python_engine(state: _State) -> Engine:
     q_e = q_k[..., 0] if quantised else 1.0  # the measured elevation: counts q, or the angle itself
     step_all = stepper.step
     add, divide, floor, multiply, reduce = np.add, np.divide, np.floor, np.multiply, np.add.reduce
+    maximum, minimum = np.maximum, np.minimum
 
     def run(k0: int, count: int, exo: np.ndarray, offset: np.ndarray, offset_stride: int,
             rows: np.ndarray) -> int:
@@ -479,7 +541,7 @@ def _python_engine(state: _State) -> Engine:
                 on_stop = C[..., 0] * q_e <= hold_below
                 g_next[...] = np.where(on_stop[..., None] if R > 1 else on_stop, g_now, g_next)
             XG[...] = XG_next
-            clip(CMD, lo, hi, out=V)
+            minimum(maximum(CMD, lo, out=V), hi, out=V)  # np.clip's arithmetic, two ufunc calls
             if cutting:
                 V[...] = np.where((k >= off_sample)[..., None] if R > 1 else k >= off_sample, 0.0, V)
             rows[:, i] = W
@@ -500,25 +562,46 @@ def _python_engine(state: _State) -> Engine:
 
 class _Exogenous:
     """The signals known in advance, per sample and run: [w_d, w_p, w_t, r_eps, r_lam, exc_f, exc_b],
-    sampled chunk by chunk (`Signal.sampler`)."""
+    sampled chunk by chunk (`Signal.sampler`), once per distinct set of signals (`index`: each
+    run's; runs whose signals pickle alike share it)."""
 
     def __init__(self, loops: Sequence[Loop]) -> None:
-        self.samplers: list[list[tuple[int | slice, Any]]] = []
-        for loop in loops:
-            run: list[tuple[int | slice, Any]] = []
-            for name, signal in loop.disturbances.items():
-                run.append((PLANT_INPUTS.index(name) - 2, signal.sampler()))
-            run.append((slice(3, 5), loop.reference.sampler()))
-            for name, signal in loop.excitation.items():
-                run.append((5 + EXCITATION_INPUTS.index(name), signal.sampler()))
-            self.samplers.append(run)
+        self.sources: list[list[tuple[int | slice, Any]]] = []
+        self.index = np.zeros(len(loops), dtype=np.int64)
+        seen: dict[object, int] = {}
+        for r, loop in enumerate(loops):
+            try:
+                key: object = pickle.dumps((loop.disturbances, loop.reference, loop.excitation))
+            except Exception:  # a signal that does not pickle is its run's alone
+                key = ("run", r)
+            if key not in seen:
+                seen[key] = len(self.sources)
+                self.sources.append(self._samplers(loop))
+            self.index[r] = seen[key]
+
+    @staticmethod
+    def _samplers(loop: Loop) -> list[tuple[int | slice, Any]]:
+        run: list[tuple[int | slice, Any]] = []
+        for name, signal in loop.disturbances.items():
+            run.append((PLANT_INPUTS.index(name) - 2, signal.sampler()))
+        run.append((slice(3, 5), loop.reference.sampler()))
+        for name, signal in loop.excitation.items():
+            run.append((5 + EXCITATION_INPUTS.index(name), signal.sampler()))
+        return run
+
+    def fill_sources(self, exo: np.ndarray, k0: int, count: int, Ts: float) -> None:
+        """exo (sources x capacity x 7) <- samples k0 ... k0 + count - 1 of every source."""
+        times = np.arange(k0, k0 + count) * Ts
+        exo[:, :count] = 0.0
+        for i, run in enumerate(self.sources):
+            for column, sampler in run:
+                exo[i, :count, column] = sampler(times)
 
     def fill(self, exo: np.ndarray, k0: int, count: int, Ts: float) -> None:
-        times = np.arange(k0, k0 + count) * Ts
-        exo[:count] = 0.0
-        for i, run in enumerate(self.samplers):
-            for column, sampler in run:
-                exo[:count, i, column] = sampler(times)
+        """exo (capacity x runs x 7) <- samples k0 ... k0 + count - 1 of every run."""
+        sources = np.zeros((len(self.sources), count, 7))
+        self.fill_sources(sources, k0, count, Ts)
+        exo[:count] = sources[self.index].swapaxes(0, 1)
 
 
 class _Noise:

@@ -170,23 +170,61 @@ class OnlineMetrics:
 
     def finish(self, status: str, message: str) -> Metrics:
         """The metrics of the samples added (those of `compute_metrics` on them as one Result)."""
-        if self.count == 0:
-            nan = math.nan
-            return Metrics(status, message, 0.0, 0.0, nan, nan, nan, nan, None, nan, nan, nan, 0.0)
-        if self.onset_index is None:
-            t0, dev = 0.0, self.whole
-        else:
-            t0, dev = self._time(self.onset_index), self.since_onset
-        peak = dev.peak
-        band = max(SETTLING_FRACTION * peak, SETTLING_BAND)
-        last = self.tail[:, 0] >= self.t_last - FINAL_WINDOW
-        dt = self.t_second - self.t_first if self.count > 1 else 0.0
-        return Metrics(
-            status=status, message=message, t_end=self.t_last, onset=t0, peak_elevation_deviation=peak,
-            peak_time=dev.peak_time, elevation_dip=max(0.0, dev.max_error), settling_band=band,
-            settling_time=dev.settling_time(band, t0, self.count, self._time),
-            final_w_d_est=float(self.tail[last, 1].mean()), final_w_d=float(self.tail[last, 2].mean()),
-            peak_voltage=self.peak_voltage, time_saturated=float(self.clamped) * dt)
+        dev = self.whole if self.onset_index is None else self.since_onset
+        return _online_metrics(status, message, self.count, self.onset_index, self._time, dev.peak,
+                               dev.peak_time, dev.max_error, dev.settling_time, self.tail,
+                               (self.t_first, self.t_second, self.t_last), self.peak_voltage, self.clamped)
+
+
+def native_metrics(m: Any, ring: np.ndarray, n: int, sample_time: float, every: int, status: str,
+                   message: str) -> Metrics:
+    """`OnlineMetrics.finish` of the figures the native kernel kept (`heli3dof.native.HeliMetrics`
+    `m`; `ring`: its tail of [t, w_d_est, w_d], the last len(ring) samples added in a ring)."""
+    count, onset = int(m.count), (None if m.onset < 0 else int(m.onset))
+    dev = m.whole if onset is None else m.since
+
+    def time(j: int) -> float:
+        return min(j * max(1, int(every)), n - 1) * sample_time
+
+    def settling(band: float, start: float, count: int, time: Callable[[int], float]) -> float | None:
+        # the stack's values fall from bottom to top: the last sample outside the band is the
+        # topmost entry above it
+        last = next((int(dev.index[i]) for i in range(dev.size - 1, -1, -1) if dev.value[i] > band), None)
+        if last is None:
+            return 0.0
+        if last == count - 1:
+            return None
+        return max(0.0, time(last + 1) - start)
+
+    kept = min(count, len(ring))
+    tail = ring[np.arange(count - kept, count) % len(ring)]
+    return _online_metrics(status, message, count, onset, time, dev.peak, dev.peak_time, dev.max_error,
+                           settling, tail, (m.t_first, m.t_second, m.t_last), m.peak_voltage, int(m.clamped))
+
+
+def _online_metrics(status: str, message: str, count: int, onset_index: int | None,
+                    time: Callable[[int], float], peak: float, peak_time: float, max_error: float,
+                    settling: Callable[[float, float, int, Callable[[int], float]], float | None],
+                    tail: np.ndarray, times: tuple[float, float, float], peak_voltage: float,
+                    clamped: int) -> Metrics:
+    """The Metrics of running figures: `time(j)`, the time of the j-th sample added (s); peak,
+    its time and the largest error of the samples from the onset on (all if none); `settling`
+    (band, onset, count, time) their settling time; `tail` rows [t, w_d_est, w_d] covering the
+    last FINAL_WINDOW; `times` those of the first, second and last samples added."""
+    if count == 0:
+        nan = math.nan
+        return Metrics(status, message, 0.0, 0.0, nan, nan, nan, nan, None, nan, nan, nan, 0.0)
+    t_first, t_second, t_last = times
+    t0 = 0.0 if onset_index is None else time(onset_index)
+    band = max(SETTLING_FRACTION * peak, SETTLING_BAND)
+    last = tail[:, 0] >= t_last - FINAL_WINDOW
+    dt = t_second - t_first if count > 1 else 0.0
+    return Metrics(
+        status=status, message=message, t_end=t_last, onset=t0, peak_elevation_deviation=peak,
+        peak_time=peak_time, elevation_dip=max(0.0, max_error), settling_band=band,
+        settling_time=settling(band, t0, count, time),
+        final_w_d_est=float(tail[last, 1].mean()), final_w_d=float(tail[last, 2].mean()),
+        peak_voltage=peak_voltage, time_saturated=float(clamped) * dt)
 
 
 class _Deviation:

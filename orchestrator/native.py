@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import weakref
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -70,7 +71,9 @@ def library() -> ctypes.CDLL:
     lib.heli_step_group.argtypes = [ctypes.c_void_p, ctypes.c_double]
     lib.heli_kernel_run.restype = ctypes.c_long
     lib.heli_kernel_run.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_void_p,
-                                    ctypes.c_void_p, ctypes.c_long, ctypes.c_void_p, ctypes.c_long]
+                                    ctypes.c_long, ctypes.c_void_p, ctypes.c_long, ctypes.c_void_p]
+    lib.heli_metrics_free.restype = None
+    lib.heli_metrics_free.argtypes = [ctypes.c_void_p, ctypes.c_size_t]
     return lib
 
 
@@ -118,38 +121,62 @@ class NativeStepper:
         return int(self._status[i])
 
 
+class HeliDeviation(ctypes.Structure):
+    """Mirror of `HeliDeviation` in kernel.c (running figures of |elevation error|)."""
+
+    _fields_ = [("peak", ctypes.c_double), ("peak_time", ctypes.c_double), ("max_error", ctypes.c_double),
+                ("value", ctypes.POINTER(ctypes.c_double)), ("index", ctypes.POINTER(ctypes.c_long)),
+                ("size", ctypes.c_long), ("capacity", ctypes.c_long)]
+
+
+class HeliMetrics(ctypes.Structure):
+    """Mirror of `HeliMetrics` in kernel.c (one run's metrics, `heli3dof.metrics.OnlineMetrics`)."""
+
+    _fields_ = [("count", ctypes.c_long), ("onset", ctypes.c_long), ("t_first", ctypes.c_double),
+                ("t_second", ctypes.c_double), ("t_last", ctypes.c_double), ("clamped", ctypes.c_long),
+                ("peak_voltage", ctypes.c_double), ("whole", HeliDeviation), ("since", HeliDeviation),
+                ("tail", ctypes.c_void_p), ("tail_capacity", ctypes.c_long), ("failed", ctypes.c_int)]
+
+
 class HeliKernel(ctypes.Structure):
     """Mirror of `HeliKernel` in kernel.c."""
 
     _fields_ = [(name, ctypes.c_size_t) for name in
                 ("runs", "width", "s0", "ns", "out0", "nout", "xc", "nxg", "y", "counts", "v", "cmd", "exo")]
-    _fields_ += [("quantised", ctypes.c_int), ("h", ctypes.c_double), ("n", ctypes.c_long)]
+    _fields_ += [("quantised", ctypes.c_int), ("observer", ctypes.c_int), ("h", ctypes.c_double),
+                 ("n", ctypes.c_long), ("every", ctypes.c_long)]
     _fields_ += [(name, ctypes.c_void_p) for name in
-                 ("F", "q", "v_max", "limits", "hold_below", "off_sample", "W", "plants", "ended", "status",
-                  "fmi_status", "y_end")]
+                 ("F", "q", "v_max", "u0", "gain", "limits", "hold_below", "off_sample", "source", "W",
+                  "plants", "ended", "status", "fmi_status", "y_end", "metrics")]
 
 
 MAX_COLUMNS = 128  # kernel.c: the widest input of the affine map
+N_SIGNALS = 31     # kernel.c: the columns of heli3dof.master.SIGNALS it records
 
 
 class Kernel:
     """The closed-loop kernel over prepared numpy arrays (all kept alive here).
 
     `W` (runs x width): the working rows, laid out as `heli3dof.compiled.Layout`; `F` (runs x
-    nout x ns, C order); `q` (runs x 3), `v_max` (runs), `limits` (runs x 6), `hold_below` (runs,
-    rad) and `off_sample` (runs, int64: the gates of `heli3dof.master.Loop`); `ended` (int64),
-    `status` (int32), `fmi_status` (int32), `y_end` (runs x 6) are written by the kernel.
+    nout x ns, C order); `q` (runs x 3), `v_max`, `u0` (V), `gain` (compensation, V per N m) per
+    run, `limits` (runs x 6), `hold_below` (runs, rad) and `off_sample` (runs, int64: the gates of
+    `heli3dof.master.Loop`), `source` (runs, int64: which of the exogenous blocks of `run` a run
+    reads); `ended` (int64), `status` (int32), `fmi_status` (int32), `y_end`
+    (runs x 6) are written by the kernel. The metrics of the samples `every` keeps are kept per run
+    in `metrics` (HeliMetrics), their last `tail_capacity` samples' [t, w_d_est, w_d] in `tails`.
     """
 
     def __init__(self, plants: Sequence[object], layout: object, W: np.ndarray, F: np.ndarray,
-                 q: np.ndarray, v_max: np.ndarray, limits: np.ndarray, hold_below: np.ndarray,
-                 off_sample: np.ndarray, quantised: bool, h: float, n: int,
-                 ended: np.ndarray, status: np.ndarray, fmi_status: np.ndarray, y_end: np.ndarray) -> None:
+                 q: np.ndarray, v_max: np.ndarray, u0: np.ndarray, gain: np.ndarray, limits: np.ndarray,
+                 hold_below: np.ndarray, off_sample: np.ndarray, source: np.ndarray, quantised: bool,
+                 observer: bool, h: float, n: int, every: int, tail_capacity: int, ended: np.ndarray,
+                 status: np.ndarray, fmi_status: np.ndarray, y_end: np.ndarray) -> None:
         L: Any = layout
-        arrays = {"F": F, "q": q, "v_max": v_max, "limits": limits, "hold_below": hold_below,
-                  "off_sample": off_sample, "W": W, "ended": ended, "status": status,
-                  "fmi_status": fmi_status, "y_end": y_end}
-        types = {"ended": np.int64, "off_sample": np.int64, "status": np.int32, "fmi_status": np.int32}
+        arrays = {"F": F, "q": q, "v_max": v_max, "u0": u0, "gain": gain, "limits": limits,
+                  "hold_below": hold_below, "off_sample": off_sample, "source": source, "W": W,
+                  "ended": ended, "status": status, "fmi_status": fmi_status, "y_end": y_end}
+        types = {"ended": np.int64, "off_sample": np.int64, "source": np.int64, "status": np.int32,
+                 "fmi_status": np.int32}
         for name, a in arrays.items():
             if a.dtype != types.get(name, np.float64) or not a.flags.c_contiguous:
                 raise ValueError(f"Kernel: {name} must be a C-contiguous {types.get(name, np.float64)} array")
@@ -161,20 +188,38 @@ class Kernel:
         self._keep: list[object] = []
         inputs, outputs = W[:, L.V:L.V + 5], W[:, L.y:L.y + 6]
         self._instances = _instances(plants, inputs, outputs, self._keep)
+        self.tails = np.zeros((runs, max(1, tail_capacity), 3))
+        self.metrics = (HeliMetrics * runs)()
+        for r, m in enumerate(self.metrics):
+            m.onset, m.peak_voltage = -1, -np.inf
+            for d in (m.whole, m.since):
+                d.peak, d.peak_time, d.max_error = -np.inf, np.nan, -np.inf
+            m.tail, m.tail_capacity = self.tails[r].ctypes.data, self.tails.shape[1]
         k = HeliKernel(runs=runs, width=width, s0=L.counts, ns=ns, out0=L.out, nout=L.nc + 4, xc=L.xc,
                        nxg=L.nc + 2, y=L.y, counts=L.counts, v=L.V, cmd=L.cmd, exo=L.dist,
-                       quantised=int(quantised), h=h, n=n, plants=ctypes.addressof(self._instances),
+                       quantised=int(quantised), observer=int(observer), h=h, n=n, every=max(1, int(every)),
+                       plants=ctypes.addressof(self._instances), metrics=ctypes.addressof(self.metrics),
                        **{name: a.ctypes.data for name, a in arrays.items()})
         self._kernel = k
-        self._call, self._address = library().heli_kernel_run, ctypes.addressof(k)
+        lib = library()
+        self._call, self._address = lib.heli_kernel_run, ctypes.addressof(k)
+        self.dest = np.zeros(runs, dtype=np.uintp)  # per chunk: where each run's samples go (0: nowhere)
+        self._free = weakref.finalize(self, lib.heli_metrics_free, self.metrics, runs)
 
-    def run(self, k0: int, count: int, exo: np.ndarray, offset: np.ndarray, offset_stride: int,
-            rows: np.ndarray) -> int:
+    def run(self, k0: int, count: int, exo: np.ndarray, offset: np.ndarray, offset_stride: int) -> int:
         """Samples k0 ... k0 + count - 1 (see kernel.c); the number done (< count: all runs ended).
-        `exo` (>= count x runs x 7), `offset` (3 per run, `offset_stride` doubles per sample) and
-        `rows` (runs x capacity x width) must be C-contiguous float64."""
-        for a in (exo, offset, rows):
+        `exo` (sources x capacity x 7, capacity >= count) and `offset` (3 per run, `offset_stride`
+        doubles per sample) must be C-contiguous float64; run r's samples go to `dest[r]` (the
+        address of rows of N_SIGNALS doubles, or 0)."""
+        for a in (exo, offset):
             if a.dtype != np.float64 or not a.flags.c_contiguous:
-                raise ValueError("Kernel.run: exo, offset and rows must be C-contiguous float64 arrays")
-        return int(self._call(self._address, k0, count, exo.ctypes.data, offset.ctypes.data, offset_stride,
-                              rows.ctypes.data, rows.shape[1]))
+                raise ValueError("Kernel.run: exo and offset must be C-contiguous float64 arrays")
+        done = int(self._call(self._address, k0, count, exo.ctypes.data, exo.shape[1], offset.ctypes.data,
+                              offset_stride, self.dest.ctypes.data))
+        if done < 0:
+            raise MemoryError("the native kernel could not grow a run's metrics")
+        return done
+
+    def close(self) -> None:
+        """Free the metrics' C buffers (read them before)."""
+        self._free()

@@ -8,19 +8,49 @@
  *   [xc', g', cmd] = F s                        (the compiled affine map, orchestrator/compiled.py)
  *   g' <- g while the measured elevation is at or below hold_below (conditional integration)
  *   xc, g <- xc', g';  V = clip(cmd, -V_max, V_max), or 0 from the sample off_sample on (motors cut)
- *   record the working row; set the inputs, doStep(k h, h), get the outputs.
+ *   record the sample as the columns of SIGNALS (when the run records), add it to the run's
+ *   metrics (when it is kept); set the inputs, doStep(k h, h), get the outputs.
  *
  * The arithmetic is numpy's, operation for operation, so that a run's numbers equal those of the
  * Python path bitwise: F s is the elementwise products summed as numpy's add.reduce sums a
  * contiguous row (pairwise, eight accumulators), and the compiler may not contract a * b + c
  * (C99 without extensions: -ffp-contract=off). Time signals and sensor noise are sampled by
  * Python into arrays per chunk; nothing here knows the blocks, only the map.
+ *
+ * The runs are independent, so a chunk runs one run after the other (each run's matrix, row,
+ * FMU and metrics stay in cache), and the metrics of heli3dof.metrics.OnlineMetrics are kept
+ * here per run, sample by sample, with the same comparisons (HeliMetrics).
  */
 #include <math.h>
+#include <stdlib.h>
 
 #include "lockstep.h"
 
-enum { MAX_COLUMNS = 128, N_EXO = 7 };
+enum { MAX_COLUMNS = 128, N_EXO = 7, N_SIGNALS = 31 };
+
+static const double SETTLING_FRACTION = 0.02, SETTLING_BAND = 2e-3;  /* heli3dof.metrics */
+
+/* Running figures of |elevation error| from some sample on (metrics._Deviation): the peak, its
+ * time, the largest error, and the samples whose |error| is above every later one and above the
+ * smallest band the run can still get (values decreasing from the bottom of the stack). */
+typedef struct {
+    double peak, peak_time, max_error;
+    double *value;
+    long *index;
+    long size, capacity;
+} HeliDeviation;
+
+/* One run's metrics (metrics.OnlineMetrics), over the samples kept (every `every`-th, the last). */
+typedef struct {
+    long count, onset;          /* samples added; index of the first with a torque (-1: none yet) */
+    double t_first, t_second, t_last;
+    long clamped;               /* samples with a command clamped */
+    double peak_voltage;
+    HeliDeviation whole, since; /* before the onset, from the onset on */
+    double *tail;               /* ring of [t, w_d_est, w_d], the last tail_capacity samples added */
+    long tail_capacity;
+    int failed;                 /* out of memory */
+} HeliMetrics;
 
 typedef struct {
     size_t runs, width;         /* runs, doubles per working row */
@@ -29,25 +59,31 @@ typedef struct {
     size_t xc, nxg;             /* controller state and integrators: [xc, xc + nxg) <- [out0, ...) */
     size_t y, counts, v, cmd;   /* outputs (6), counts (3), applied voltages (2), commands (2) */
     size_t exo;                 /* the exogenous block (N_EXO columns) */
-    int quantised;
+    int quantised, observer;
     double h;                   /* s */
     long n;                     /* samples of a run, t_0 ... t_{n-1} */
+    long every;                 /* the metrics take every `every`-th sample and the last */
     const double *F;            /* runs x nout x ns, row major */
     const double *q;            /* runs x 3, rad per count */
     const double *v_max;        /* runs, V */
+    const double *u0;           /* runs, V: hover voltage */
+    const double *gain;         /* runs, V per N m: compensation gain */
     const double *limits;       /* runs x 6: |y| <= limit, else diverged */
     const double *hold_below;   /* runs, rad: integrators hold at or below it (-inf: never) */
     const long *off_sample;     /* runs: the motors get 0 V from this sample on (n: never) */
+    const long *source;         /* runs: which exogenous block the run reads */
     double *W;                  /* runs x width: the working rows */
     const HeliInstance *plants; /* runs; inputs read W + v (5 values), outputs go to W + y */
     long *ended;                /* runs: first sample no longer valid (n while running) */
     int *status;                /* runs: 0 running or done, 1 diverged, 2 plant error */
     int *fmi_status;            /* runs: the FMI status of a failed step */
     double *y_end;              /* runs x 6: the outputs that ended a diverged run */
+    HeliMetrics *metrics;       /* runs */
 } HeliKernel;
 
-long heli_kernel_run(const HeliKernel *k, long k0, long count, const double *exo, const double *offset,
-                     long offset_stride, double *rows, long capacity);
+long heli_kernel_run(const HeliKernel *k, long k0, long count, const double *exo, long exo_capacity,
+                     const double *offset, long offset_stride, double *const *dest);
+void heli_metrics_free(HeliMetrics *m, size_t runs);
 
 /* numpy's pairwise sum of a contiguous array of n <= 128 doubles (DOUBLE_pairwise_sum). */
 static double pairwise_sum(const double *a, size_t n) {
@@ -74,9 +110,83 @@ static double clip(double x, double lo, double hi) {
     return x < hi ? x : hi;
 }
 
-/* One sample of run r: 0 when it goes on, else it has ended (status set). */
+/* Sample j (of those added) with elevation error e at time t. */
+static void deviation_add(HeliDeviation *d, long j, double t, double e, int *failed) {
+    double size = fabs(e);
+    if (size > d->peak) {  /* strictly: the first sample of the largest deviation, as argmax */
+        d->peak = size;
+        d->peak_time = t;
+    }
+    if (e > d->max_error) d->max_error = e;
+    double floor_ = SETTLING_FRACTION * d->peak;
+    floor_ = floor_ > SETTLING_BAND ? floor_ : SETTLING_BAND;
+    while (d->size > 0 && (d->value[d->size - 1] <= size || d->value[d->size - 1] <= floor_)) d->size--;
+    if (!(size > floor_)) return;
+    if (d->size == d->capacity) {
+        long capacity = d->capacity ? 2 * d->capacity : 64;
+        double *value = realloc(d->value, (size_t)capacity * sizeof *value);
+        if (value) d->value = value;
+        long *index = realloc(d->index, (size_t)capacity * sizeof *index);
+        if (index) d->index = index;
+        if (!value || !index) {
+            *failed = 1;
+            return;
+        }
+        d->capacity = capacity;
+    }
+    d->value[d->size] = size;
+    d->index[d->size] = j;
+    d->size++;
+}
+
+/* Add a kept sample (w: its working row) to the run's metrics. */
+static void metrics_add(const HeliKernel *k, HeliMetrics *m, const double *w, double t) {
+    long j = m->count;
+    if (j == 0) m->t_first = t;
+    if (j == 1) m->t_second = t;
+    m->t_last = t;
+    const double *torque = w + k->exo;
+    if (m->onset < 0 && (torque[0] != 0.0 || torque[1] != 0.0 || torque[2] != 0.0)) m->onset = j;
+    deviation_add(m->onset < 0 ? &m->whole : &m->since, j, t, w[k->exo + 3] - w[k->y], &m->failed);
+    double *tail = m->tail + 3 * (size_t)(j % m->tail_capacity);
+    tail[0] = t;
+    tail[1] = k->observer ? w[k->xc + 6] : 0.0;
+    tail[2] = torque[0];
+    const double *cmd = w + k->cmd, *v = w + k->v;
+    if (cmd[0] != v[0] || cmd[1] != v[1]) m->clamped++;
+    for (int i = 0; i < 2; i++) {
+        double a = fabs(v[i]);
+        if (a > m->peak_voltage || a != a) m->peak_voltage = a;
+    }
+    m->count = j + 1;
+}
+
+/* The sample as the columns of heli3dof.master.SIGNALS, in master._signals' arithmetic. */
+static void record(const HeliKernel *k, size_t r, const double *w, double t, double *out) {
+    const double *q = k->q + 3 * r;
+    out[0] = t;
+    for (size_t i = 0; i < 6; i++) out[1 + i] = w[k->y + i];
+    for (size_t i = 0; i < 3; i++) out[7 + i] = w[k->counts + i] * q[i];
+    out[10] = w[k->exo + 3];
+    out[11] = w[k->exo + 4];
+    for (size_t i = 0; i < 7; i++) out[12 + i] = k->observer ? w[k->xc + i] : 0.0;
+    double comp = k->observer ? k->gain[r] * w[k->xc + 6] : 0.0;
+    out[19] = w[k->cmd] - ((k->u0[r] + comp) + w[k->exo + 5]);
+    out[20] = w[k->cmd + 1] - ((k->u0[r] + comp) + w[k->exo + 6]);
+    out[21] = comp;
+    out[22] = w[k->cmd];
+    out[23] = w[k->cmd + 1];
+    out[24] = w[k->v];
+    out[25] = w[k->v + 1];
+    for (size_t i = 0; i < 3; i++) out[26 + i] = w[k->exo + i];  /* w_d, w_p, w_t */
+    out[29] = w[k->exo + 5];
+    out[30] = w[k->exo + 6];
+}
+
+/* One sample of run r: 0 when it goes on, else it has ended (status set). `out`: where the sample's
+ * SIGNALS row goes (NULL: not recorded). */
 static int sample(const HeliKernel *k, size_t r, long kg, const double *exo, const double *offset,
-                  double *record) {
+                  double *out) {
     double *w = k->W + r * k->width;
     const double *lim = k->limits + 6 * r;
     for (int i = 0; i < 6; i++) {
@@ -110,9 +220,11 @@ static int sample(const HeliKernel *k, size_t r, long kg, const double *exo, con
     w[k->v] = clip(w[k->cmd], -vm, vm);
     w[k->v + 1] = clip(w[k->cmd + 1], -vm, vm);
     if (kg >= k->off_sample[r]) w[k->v] = w[k->v + 1] = 0.0;
-    for (size_t i = 0; i < k->width; i++) record[i] = w[i];
+    const double t = (double)kg * k->h;
+    if (out) record(k, r, w, t, out);
+    if (kg % k->every == 0 || kg == k->n - 1) metrics_add(k, &k->metrics[r], w, t);
     if (kg == k->n - 1) return 0;
-    int s_fmi = heli_step_one(&k->plants[r], (double)kg * k->h, k->h);
+    int s_fmi = heli_step_one(&k->plants[r], t, k->h);
     if (s_fmi > 1) {
         k->ended[r] = kg + 1;
         k->status[r] = 2;
@@ -122,24 +234,40 @@ static int sample(const HeliKernel *k, size_t r, long kg, const double *exo, con
     return 0;
 }
 
-/* Samples k0 ... k0 + count - 1 of every run still going. `exo`: count x runs x N_EXO values;
- * `offset`: the sensor's offset (half a count plus noise) of run r at chunk sample i is
- * offset[i * offset_stride + 3 r]; `rows`: runs x capacity x width, every sample's working row
- * (sample i of run r at row r * capacity + i). Returns the number of samples done: count, or
- * fewer when every run has ended. */
-long heli_kernel_run(const HeliKernel *k, long k0, long count, const double *exo, const double *offset,
-                     long offset_stride, double *rows, long capacity) {
-    for (long i = 0; i < count; i++) {
-        long kg = k0 + i;
-        size_t going = 0;
-        for (size_t r = 0; r < k->runs; r++) {
-            if (k->ended[r] < k->n) continue;
-            going++;
-            double *record = rows + (r * (size_t)capacity + (size_t)i) * k->width;
-            sample(k, r, kg, exo + ((size_t)i * k->runs + r) * N_EXO,
-                   offset + (size_t)(i * offset_stride) + 3 * r, record);
+/* Samples k0 ... k0 + count - 1 of every run still going, run after run. `exo`: blocks of
+ * exo_capacity x N_EXO values, one per distinct set of time signals (run r reads block
+ * source[r]); `offset`: the sensor's offset (half a count plus noise) of run r at chunk sample i
+ * is offset[i * offset_stride + 3 r]; `dest[r]`: where run r's samples go as rows of the N_SIGNALS
+ * columns of SIGNALS (chunk sample i at dest[r] + i * N_SIGNALS), or NULL. Returns the number of
+ * samples done: count, or fewer when every run has ended (then up to the last run's end); -1 when
+ * a run's metrics ran out of memory. */
+long heli_kernel_run(const HeliKernel *k, long k0, long count, const double *exo, long exo_capacity,
+                     const double *offset, long offset_stride, double *const *dest) {
+    long done = 0;
+    for (size_t r = 0; r < k->runs; r++) {
+        long i = 0;
+        for (; i < count && k->ended[r] >= k->n; i++) {
+            double *out = dest[r] ? dest[r] + (size_t)i * N_SIGNALS : NULL;
+            sample(k, r, k0 + i, exo + ((size_t)(k->source[r] * exo_capacity + i)) * N_EXO,
+                   offset + (size_t)(i * offset_stride) + 3 * r, out);
         }
-        if (going == 0) return i;
+        if (k->metrics[r].failed) return -1;
+        long end = k->ended[r] < k->n ? k->ended[r] - k0 : count;
+        if (end > done) done = end;
     }
-    return count;
+    return done < count ? (done > 0 ? done : 0) : count;
+}
+
+/* Free what the metrics' deviations allocated. */
+void heli_metrics_free(HeliMetrics *m, size_t runs) {
+    for (size_t r = 0; r < runs; r++) {
+        HeliDeviation *d[2] = {&m[r].whole, &m[r].since};
+        for (int i = 0; i < 2; i++) {
+            free(d[i]->value);
+            free(d[i]->index);
+            d[i]->value = NULL;
+            d[i]->index = NULL;
+            d[i]->size = d[i]->capacity = 0;
+        }
+    }
 }
