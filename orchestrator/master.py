@@ -21,6 +21,7 @@ loop (`heli3dof.monolithic`) shares, so the two differ only by the plant's integ
 from __future__ import annotations
 
 import math
+import mmap
 import pickle
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -182,6 +183,17 @@ class Recorder(Protocol):
     # A recorder may say `wants_samples = False` (it keeps none): the master then skips them.
 
 
+def fresh_array(shape: tuple[int, int]) -> np.ndarray:
+    """An uninitialised float64 array; a large one in its own anonymous memory map. numpy asks
+    the kernel for transparent huge pages on large arrays (madvise), and on a machine whose huge
+    pages are defragmented on demand (a VM's, typically) a first write then costs ~1.5 us per
+    248-byte row instead of ~0.15 with plain pages: more than the loop itself."""
+    size = 8 * shape[0] * shape[1]
+    if size < FRESH_MAP_BYTES:
+        return np.empty(shape)
+    return np.frombuffer(mmap.mmap(-1, size), dtype=np.float64).reshape(shape)
+
+
 class MemoryRecorder:
     """Keeps every `every`-th sample and the last of `n` (sample indices from 0) in memory."""
 
@@ -193,7 +205,7 @@ class MemoryRecorder:
     def _allocate(self) -> np.ndarray:
         if self.data is None:
             kept = (self.n - 1) // self.every + 1 + (1 if (self.n - 1) % self.every else 0)
-            self.data = np.empty((kept, len(SIGNALS)))
+            self.data = fresh_array((kept, len(SIGNALS)))
         return self.data
 
     def rows_for(self, start: int, m: int) -> np.ndarray | None:
@@ -229,6 +241,7 @@ ENGINES = ("auto", "native", "python")
 CHUNK_BYTES = 32 << 20           # working rows per chunk, all runs together
 CHUNK_MIN, CHUNK_MAX = 1024, 4096  # a single run's buffers stay small and warm (~1 MB)
 NOISE_BLOCK = 4096               # noise samples drawn at a time (the sensor's stream)
+FRESH_MAP_BYTES = 4 << 20        # recorded arrays from this size on get their own memory map
 
 
 def run_loop(plant: Plant, loop: Loop, recorder: Recorder | None = None, engine: str = "auto") -> Result:

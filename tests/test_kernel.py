@@ -188,3 +188,39 @@ def test_gates_run_in_the_kernel(quantise: bool) -> None:
     first = int(low[0])
     assert np.array_equal(held["u_f"][:first + 1], free["u_f"][:first + 1])
     assert not np.array_equal(held["u_f"][first + 2:], free["u_f"][first + 2:])
+
+
+def test_runs_with_the_same_time_signals_share_them_and_keep_their_numbers() -> None:
+    """The time signals are sampled once per distinct set (the stateful rate limiter and the
+    seeded gusts included): two runs alike share one, the others have their own; every run's
+    numbers are those of the Python path and of the run alone."""
+    def loops() -> list[Loop]:
+        return [make_loop(stop_time=2.5), make_loop(stop_time=2.5), make_loop(stop_time=2.5, torque=0.3),
+                make_loop(stop_time=2.5, excitation=True)]
+
+    assert master._Exogenous(loops()).index.tolist() == [0, 0, 1, 2]
+    out = {e: run_loops([fmu(name=f"{e}{i}") for i in range(4)], loops(), engine=e)
+           for e in ("python", "native")}
+    for a, b in zip(out["python"], out["native"], strict=True):
+        assert_same(a, b)
+    assert np.array_equal(out["native"][0].data, out["native"][1].data)
+    assert not np.array_equal(out["native"][0]["w_d"], out["native"][2]["w_d"])
+    for i, loop in enumerate(loops()):
+        assert_same(run_loops([fmu(name=f"alone{i}")], [loop])[0], out["native"][i])
+
+
+def test_large_records_get_their_own_memory_map(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A recorded array from FRESH_MAP_BYTES on lives in an anonymous memory map (plain pages,
+    not numpy's huge-page advice): the same numbers, a writable float64 array."""
+    small = run_loop(fmu(name="a"), make_loop(stop_time=1.0))
+    monkeypatch.setattr(master, "FRESH_MAP_BYTES", 1)
+    mapped = run_loop(fmu(name="b"), make_loop(stop_time=1.0))
+    assert_same(small, mapped)
+    import mmap
+
+    base = mapped.data
+    while isinstance(base, np.ndarray) and base.base is not None:
+        base = base.base
+    base = base.obj if isinstance(base, memoryview) else base
+    assert isinstance(base, mmap.mmap) and mapped.data.dtype == np.float64 and mapped.data.flags.writeable
+    assert master.fresh_array((0, 31)).shape == (0, 31)
