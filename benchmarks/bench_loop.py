@@ -22,8 +22,11 @@ quantisation. The entries (see README.md for what each one times):
   on the experiment's trajectory (at exact hover libm's sin/cos of 0 are cheap);
 - `python_control`: the same sampled-data loop in python-control (`interconnect` and
   `input_output_response`), plant discretised by the FMU's own RK4 step;
-- `lockstep_64`: 64 runs in lockstep by `heli3dof.master.run_loops` (pending while the
-  master has none).
+- `lockstep_64` (every sample recorded), `lockstep_64_summary`, `lockstep_256_summary`: 64 and
+  256 runs in lockstep by `heli3dof.master.run_loops`, per run-step;
+- `fresh_memory_64`, `fresh_memory_64_numpy`: no loop, the 64 record arrays of `lockstep_64`
+  allocated and written once (as MemoryRecorder allocates them, and with np.empty): what the
+  fresh memory alone costs per run-step.
 
 Repetitions are interleaved (repetition 1 of every entry, then repetition 2, ...) so that a
 slow phase of a shared machine hits all entries alike; each figure is the median. Speed targets
@@ -884,6 +887,38 @@ def lockstep_256_summary(ctx: Context) -> Bench:
     return _lockstep_bench(ctx, 4 * LOCKSTEP_RUNS, summary=True)
 
 
+def _fresh_once(ctx: Context, allocate: Callable[[tuple[int, int]], np.ndarray]) -> Sample:
+    n = int(round(ctx.horizon / TS)) + 1
+    t0 = time.perf_counter()
+    arrays = [allocate((n, len(SIGNALS))) for _ in range(LOCKSTEP_RUNS)]
+    for a in arrays:
+        a[...] = 0.0
+    return Sample(time.perf_counter() - t0)
+
+
+def _fresh_bench(ctx: Context, name: str, allocate: Callable[[tuple[int, int]], np.ndarray],
+                 how: str) -> Bench:
+    return Bench(name, f"the memory alone of lockstep_64's records: {LOCKSTEP_RUNS} arrays of every sample "
+                 f"x {len(SIGNALS)} signals, {how}, each written once (its first touch); per run-step",
+                 "allocation and the one write", LOCKSTEP_RUNS * ctx.steps,
+                 once=lambda: _fresh_once(ctx, allocate), max_repeats=3)
+
+
+@entry
+def fresh_memory_64(ctx: Context) -> Bench:
+    """What lockstep_64's records cost as fresh memory, as MemoryRecorder allocates them."""
+    from heli3dof.master import fresh_array
+
+    return _fresh_bench(ctx, "fresh_memory_64", fresh_array,
+                        "as MemoryRecorder allocates them (heli3dof.master.fresh_array: own memory map)")
+
+
+@entry
+def fresh_memory_64_numpy(ctx: Context) -> Bench:
+    """The same with np.empty (numpy advises huge pages for large arrays)."""
+    return _fresh_bench(ctx, "fresh_memory_64_numpy", np.empty, "np.empty (numpy's madvise huge pages)")
+
+
 # --- whole-process figures (benchmarks/bench_process.py) -----------------------------------------
 
 def process_figures(ctx: Context, quick: bool, log: Callable[[str], None]) -> dict[str, Any]:
@@ -1002,6 +1037,8 @@ RATIOS = (
     ("plain_fmpy_over_lockstep_64_summary", "plain_fmpy", "lockstep_64_summary", "us_per_step"),
     ("plain_fmpy_over_lockstep_256_summary", "plain_fmpy", "lockstep_256_summary", "us_per_step"),
     ("python_control_over_ours", "python_control", "ours", "us_per_step"),
+    ("lockstep_64_over_fresh_memory_64", "lockstep_64", "fresh_memory_64", "us_per_step"),
+    ("fresh_memory_64_numpy_over_fresh_memory_64", "fresh_memory_64_numpy", "fresh_memory_64", "us_per_step"),
 )
 
 
