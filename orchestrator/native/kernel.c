@@ -13,8 +13,8 @@
  *
  * The arithmetic is numpy's, operation for operation, so that a run's numbers equal those of the
  * Python path bitwise: F s is the elementwise products summed as numpy's add.reduce sums a
- * contiguous row (pairwise, eight accumulators), and the compiler may not contract a * b + c
- * (C99 without extensions: -ffp-contract=off). Time signals and sensor noise are sampled by
+ * contiguous row (pairwise, eight accumulators: pairwise_dot), and the compiler may not contract
+ * a * b + c (C99 without extensions: -ffp-contract=off). Time signals and sensor noise are sampled by
  * Python into arrays per chunk; nothing here knows the blocks, only the map.
  *
  * The runs are independent, so a chunk runs one run after the other (each run's matrix, row,
@@ -26,7 +26,7 @@
 
 #include "lockstep.h"
 
-enum { MAX_COLUMNS = 128, N_EXO = 7, N_SIGNALS = 31 };
+enum { N_EXO = 7, N_SIGNALS = 31 };  /* F has at most 128 columns (native.MAX_COLUMNS) */
 
 static const double SETTLING_FRACTION = 0.02, SETTLING_BAND = 2e-3;  /* heli3dof.metrics */
 
@@ -85,21 +85,23 @@ long heli_kernel_run(const HeliKernel *k, long k0, long count, const double *exo
                      const double *offset, long offset_stride, double *const *dest);
 void heli_metrics_free(HeliMetrics *m, size_t runs);
 
-/* numpy's pairwise sum of a contiguous array of n <= 128 doubles (DOUBLE_pairwise_sum). */
-static double pairwise_sum(const double *a, size_t n) {
+/* sum(f * s) for n <= 128 as numpy's add.reduce sums the contiguous products f[j] * s[j]
+ * (DOUBLE_pairwise_sum: below 8 terms in order; else eight accumulators over blocks of eight, a
+ * fixed tree, then the remainder in order); each product is rounded as numpy's multiply does. */
+static double pairwise_dot(const double *f, const double *s, size_t n) {
     if (n < 8) {
         double res = 0.0;
-        for (size_t i = 0; i < n; i++) res += a[i];
+        for (size_t i = 0; i < n; i++) res += f[i] * s[i];
         return res;
     }
     double r[8];
     size_t i;
-    for (int j = 0; j < 8; j++) r[j] = a[j];
+    for (int j = 0; j < 8; j++) r[j] = f[j] * s[j];
     for (i = 8; i < n - (n % 8); i += 8) {
-        for (int j = 0; j < 8; j++) r[j] += a[i + (size_t)j];
+        for (int j = 0; j < 8; j++) r[j] += f[i + (size_t)j] * s[i + (size_t)j];
     }
     double res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
-    for (; i < n; i++) res += a[i];
+    for (; i < n; i++) res += f[i] * s[i];
     return res;
 }
 
@@ -205,12 +207,7 @@ static int sample(const HeliKernel *k, size_t r, long kg, const double *exo, con
     for (int i = 0; i < N_EXO; i++) w[k->exo + (size_t)i] = exo[i];
     const double *F = k->F + r * k->nout * k->ns;
     const double *s = w + k->s0;
-    double products[MAX_COLUMNS];
-    for (size_t m = 0; m < k->nout; m++) {
-        const double *f = F + m * k->ns;
-        for (size_t j = 0; j < k->ns; j++) products[j] = f[j] * s[j];
-        w[k->out0 + m] = pairwise_sum(products, k->ns);
-    }
+    for (size_t m = 0; m < k->nout; m++) w[k->out0 + m] = pairwise_dot(F + m * k->ns, s, k->ns);
     const double measured = k->quantised ? w[k->counts] * q[0] : w[k->counts];
     if (measured <= k->hold_below[r]) {  /* the arm on its stop: the integrators keep their value */
         for (size_t i = k->nxg - 2; i < k->nxg; i++) w[k->out0 + i] = w[k->xc + i];
