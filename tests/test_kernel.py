@@ -224,3 +224,14 @@ def test_large_records_get_their_own_memory_map(monkeypatch: pytest.MonkeyPatch)
     base = base.obj if isinstance(base, memoryview) else base
     assert isinstance(base, mmap.mmap) and mapped.data.dtype == np.float64 and mapped.data.flags.writeable
     assert master.fresh_array((0, 31)).shape == (0, 31)
+
+
+def test_summary_only_runs_keep_no_samples_and_the_same_metrics() -> None:
+    """Without samples to record, the kernel writes none; the metrics it keeps are those of the
+    recorded run (and of its whole trajectory)."""
+    from heli3dof.recording import SummaryRecorder
+
+    recorded = run_loop(fmu(name="r"), make_loop(stop_time=3.0), engine="native")
+    summary = run_loop(fmu(name="s"), make_loop(stop_time=3.0), SummaryRecorder(), engine="native")
+    assert summary.data.shape == (0, len(master.SIGNALS))
+    assert summary.metrics == recorded.metrics == compute_metrics(recorded)
