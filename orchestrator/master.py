@@ -181,6 +181,8 @@ class Recorder(Protocol):
         ...
 
     # A recorder may say `wants_samples = False` (it keeps none): the master then skips them.
+    # It may offer its own rows (`MemoryRecorder.rows_for`, then `commit` of how many were
+    # written): the master then writes the samples there instead of calling `add`.
 
 
 def fresh_array(shape: tuple[int, int]) -> np.ndarray:
