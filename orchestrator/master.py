@@ -186,14 +186,15 @@ class Recorder(Protocol):
 
 
 def fresh_array(shape: tuple[int, int]) -> np.ndarray:
-    """An uninitialised float64 array; a large one in its own anonymous memory map. numpy asks
+    """An uninitialised float64 array; a large one in its own private anonymous memory map. numpy asks
     the kernel for transparent huge pages on large arrays (madvise), and on a machine whose huge
     pages are defragmented on demand (a VM's, typically) a first write then costs ~1.5 us per
     248-byte row instead of ~0.15 with plain pages: more than the loop itself."""
     size = 8 * shape[0] * shape[1]
     if size < FRESH_MAP_BYTES:
         return np.empty(shape)
-    return np.frombuffer(mmap.mmap(-1, size), dtype=np.float64).reshape(shape)
+    memory = mmap.mmap(-1, size, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)  # not shared: no shmem
+    return np.frombuffer(memory, dtype=np.float64).reshape(shape)
 
 
 class MemoryRecorder:
