@@ -186,10 +186,11 @@ class Recorder(Protocol):
 
 
 def fresh_array(shape: tuple[int, int]) -> np.ndarray:
-    """An uninitialised float64 array; a large one in its own private anonymous memory map. numpy asks
-    the kernel for transparent huge pages on large arrays (madvise), and on a machine whose huge
-    pages are defragmented on demand (a VM's, typically) a first write then costs ~1.5 us per
-    248-byte row instead of ~0.15 with plain pages: more than the loop itself."""
+    """An uninitialised float64 array; a large one in its own private anonymous memory map. numpy
+    asks the kernel for transparent huge pages on large arrays (madvise), and on a machine whose
+    huge pages are defragmented on demand (a VM's, typically) a first write then costs ~1.4 us
+    per 248-byte row instead of ~0.09 with plain pages: more than the loop itself
+    (benchmarks: fresh_memory_64)."""
     size = 8 * shape[0] * shape[1]
     if size < FRESH_MAP_BYTES:
         return np.empty(shape)
