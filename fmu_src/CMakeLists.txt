@@ -2,7 +2,7 @@
 # Normally driven by `heli3dof build-fmu`, which generates variables.h and the model
 # descriptions from variables.toml and packages the FMUs. Cross builds (Windows x86-64 with
 # mingw-w64, Linux ARM64) set CMAKE_SYSTEM_NAME and CMAKE_C_COMPILER on the command line
-# (orchestrator/platforms.py says how).
+# (orchestrator/fmu/platforms.py says how).
 cmake_minimum_required(VERSION 3.16)
 project(Heli3DoF C)
 

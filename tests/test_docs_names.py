@@ -52,3 +52,22 @@ def test_dotted_name_exists(page: str, name: str) -> None:
         _resolve(name)
     except (ModuleNotFoundError, AttributeError) as exc:
         pytest.fail(f"{page} names {name}, which does not exist ({exc})")
+
+
+#: Files the pages tell a user to write (examples, not part of the tree).
+USER_FILES = {"models/NAME.toml", "models/my-rig.toml", "models/some-set.toml"}
+PATH = re.compile(r"(?<![\w/.])(?:orchestrator|fmu_src|benchmarks|tests|scenarios|models|docs)/[\w./-]*[\w/]")
+
+
+def _paths() -> list[tuple[str, str]]:
+    out = []
+    for page in PAGES:
+        for path in sorted(set(PATH.findall(page.read_text())) - USER_FILES):
+            out.append((page.relative_to(ROOT).as_posix(), path))
+    return out
+
+
+@pytest.mark.parametrize(("page", "path"), _paths())
+def test_path_exists(page: str, path: str) -> None:
+    """A file or folder of the tree the pages point to is there (results/ and build/ are made)."""
+    assert (ROOT / path).exists() or any(ROOT.glob(path)), f"{page} points to {path}, not in the tree"

@@ -125,7 +125,7 @@ def output_dependencies(v: Variable) -> list[str]:
 def render_header(model: Model) -> str:
     """`variables.h`: value references, start values and names, for plant.c."""
     lines = [
-        "/* Generated from fmu_src/variables.toml by orchestrator/fmu_build.py: do not edit. */",
+        "/* Generated from fmu_src/variables.toml by orchestrator/fmu/build.py: do not edit. */",
         "#ifndef HELI_VARIABLES_H",
         "#define HELI_VARIABLES_H",
         "",

@@ -2,7 +2,7 @@
  * Plumbing for the master loop: set the inputs, step and read the outputs of many FMU
  * instances in one call, through each FMU's own FMI 2 or FMI 3 functions.
  *
- * Python (orchestrator/native.py) resolves the function pointers and value references once
+ * Python (orchestrator/sim/native.py) resolves the function pointers and value references once
  * and points `inputs` and `outputs` into its numpy arrays; a call per sample then replaces three
  * ctypes calls per instance. No model or control logic lives here.
  */
