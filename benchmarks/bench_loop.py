@@ -69,7 +69,8 @@ from heli3dof.blocks.signals import Constant, Reference, Sensor, step_signal
 from heli3dof.controller.design import Design, design
 from heli3dof.model.params import load_parameter_set
 from heli3dof.sim.compiled import compile_loop
-from heli3dof.sim.master import COLUMN, PLANT_INPUTS, PLANT_OUTPUTS, SIGNALS, Loop, Result, run_loop
+from heli3dof.sim.loop import COLUMN, PLANT_INPUTS, PLANT_OUTPUTS, SIGNALS, Loop, Result
+from heli3dof.sim.master import run_loop
 from heli3dof.sim.plant import FMUPlant, resolve_fmu
 
 TS = 1e-3                  # s, controller sample time = communication step
@@ -899,10 +900,10 @@ def _fresh_bench(ctx: Context, name: str, allocate: Callable[[tuple[int, int]], 
 @entry
 def fresh_memory_64(ctx: Context) -> Bench:
     """What lockstep_64's records cost as fresh memory, as MemoryRecorder allocates them."""
-    from heli3dof.sim.master import fresh_array
+    from heli3dof.sim.recorder import fresh_array
 
     return _fresh_bench(ctx, "fresh_memory_64", fresh_array,
-                        "as MemoryRecorder allocates them (heli3dof.sim.master.fresh_array: own memory map)")
+                        "as MemoryRecorder allocates them (sim.recorder.fresh_array: own memory map)")
 
 
 @entry

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-N_SIGNALS = 31  # heli3dof.sim.master.SIGNALS, in its order
+N_SIGNALS = 31  # heli3dof.sim.loop.SIGNALS, in its order
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ if TYPE_CHECKING:
 
     from .config.study import Study
     from .identification.identify import Identification
-    from .sim.master import Result as _Run
+    from .sim.loop import Result as _Run
     from .sim.metrics import Metrics
     from .studies.batch import BatchOutcome
 

@@ -25,7 +25,7 @@ from .output.plots import plot_elevations, plot_estimates, plot_front_voltage, p
 from .output.results import write_json, write_scenario_run
 from .output.run_folder import make_folder
 from .paths import SCENARIOS
-from .sim.master import Result
+from .sim.loop import Result
 from .sim.metrics import Metrics, compute_metrics
 
 MODES = ("off", "eq14", "exact")

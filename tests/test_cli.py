@@ -16,7 +16,7 @@ from fmpy.util import read_csv
 
 from heli3dof.cli import main
 from heli3dof.paths import SCENARIOS
-from heli3dof.sim.master import SIGNALS
+from heli3dof.sim.loop import SIGNALS
 
 SHORT = """
 name = "short"

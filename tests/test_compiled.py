@@ -15,7 +15,8 @@ from heli3dof.config.scenario_schema import scenario_from_dict
 from heli3dof.controller.design import design
 from heli3dof.experiment.build import build_loop
 from heli3dof.model.params import load_parameter_set
-from heli3dof.sim.master import COLUMN, SIGNALS, Loop, run_loop, run_loops
+from heli3dof.sim.loop import COLUMN, SIGNALS, Loop
+from heli3dof.sim.master import run_loop, run_loops
 from heli3dof.sim.plant import FMUPlant, resolve_fmu
 
 P = load_parameter_set("nominal")

@@ -20,7 +20,8 @@ from heli3dof.experiment.run import run_scenario
 from heli3dof.model.equations import FREE, initial_state
 from heli3dof.model.params import load_parameter_set
 from heli3dof.paths import SCENARIOS
-from heli3dof.sim.master import Result, run_loop
+from heli3dof.sim.loop import Result
+from heli3dof.sim.master import run_loop
 from heli3dof.sim.monolithic import ScipyPlant, StopEvent, integrate
 from heli3dof.sim.plant import FMUPlant, resolve_fmu
 

@@ -11,14 +11,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import heli3dof.sim.loop as sim_loop
 import heli3dof.sim.master as master
+import heli3dof.sim.recorder as recorder
 from heli3dof.blocks.control import LQServo
 from heli3dof.blocks.signals import Sensor
 from heli3dof.config.scenario import Scenario
 from heli3dof.config.scenario_schema import load_scenario
 from heli3dof.config.study_schema import load_study
 from heli3dof.experiment.build import build_loop
-from heli3dof.sim.master import COLUMN, Loop, Result, run_loop, run_loops
+from heli3dof.sim.loop import COLUMN, Loop, Result
+from heli3dof.sim.master import run_loop, run_loops
 from heli3dof.sim.metrics import compute_metrics
 from heli3dof.sim.plant import FMUPlant, resolve_fmu
 
@@ -216,7 +219,7 @@ def test_large_records_get_their_own_memory_map(monkeypatch: pytest.MonkeyPatch)
     """A recorded array from FRESH_MAP_BYTES on lives in an anonymous memory map (plain pages,
     not numpy's huge-page advice): the same numbers, a writable float64 array."""
     small = run_loop(fmu(name="a"), make_loop(stop_time=1.0))
-    monkeypatch.setattr(master, "FRESH_MAP_BYTES", 1)
+    monkeypatch.setattr(recorder, "FRESH_MAP_BYTES", 1)
     mapped = run_loop(fmu(name="b"), make_loop(stop_time=1.0))
     assert_same(small, mapped)
     import mmap
@@ -226,7 +229,7 @@ def test_large_records_get_their_own_memory_map(monkeypatch: pytest.MonkeyPatch)
         base = base.base
     base = base.obj if isinstance(base, memoryview) else base
     assert isinstance(base, mmap.mmap) and mapped.data.dtype == np.float64 and mapped.data.flags.writeable
-    assert master.fresh_array((0, 31)).shape == (0, 31)
+    assert recorder.fresh_array((0, 31)).shape == (0, 31)
 
 
 def test_summary_only_runs_keep_no_samples_and_the_same_metrics() -> None:
@@ -236,5 +239,5 @@ def test_summary_only_runs_keep_no_samples_and_the_same_metrics() -> None:
 
     recorded = run_loop(fmu(name="r"), make_loop(stop_time=3.0), engine="native")
     summary = run_loop(fmu(name="s"), make_loop(stop_time=3.0), SummaryRecorder(), engine="native")
-    assert summary.data.shape == (0, len(master.SIGNALS))
+    assert summary.data.shape == (0, len(sim_loop.SIGNALS))
     assert summary.metrics == recorded.metrics == compute_metrics(recorded)

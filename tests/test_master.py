@@ -13,7 +13,8 @@ from heli3dof.blocks.control import Compensator, DisturbanceObserver, LQServo, S
 from heli3dof.blocks.signals import CLAY_TORQUE, Constant, Reference, Sensor, step_signal
 from heli3dof.controller.design import design
 from heli3dof.model.params import load_parameter_set
-from heli3dof.sim.master import Loop, Result, run_loop
+from heli3dof.sim.loop import Loop, Result
+from heli3dof.sim.master import run_loop
 from heli3dof.sim.monolithic import ScipyPlant
 from heli3dof.sim.plant import FMUPlant, resolve_fmu
 

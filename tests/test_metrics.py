@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from heli3dof.sim.master import COLUMN, SIGNALS, Result
+from heli3dof.sim.loop import COLUMN, SIGNALS, Result
 from heli3dof.sim.metrics import SETTLING_BAND, compute_metrics, disturbance_onset, settling_time
 
 TS = 0.01

@@ -14,7 +14,8 @@ import scipy.io
 
 from heli3dof.output.recording import FileRecorder, SummaryRecorder
 from heli3dof.output.results import write_csv, write_mat
-from heli3dof.sim.master import SIGNALS, Result, run_loop
+from heli3dof.sim.loop import SIGNALS, Result
+from heli3dof.sim.master import run_loop
 
 from .test_compiled import fmu, make_loop
 

@@ -27,7 +27,7 @@ from ..controller.servo import DEFAULT_Q, DEFAULT_R, SERVO_METHODS
 from ..errors import ConfigError
 from ..model.params import ParameterSet, available_sets, load_parameter_set
 from ..model.variables import parameter_names
-from ..sim.master import PLANT_INPUTS, PLANT_OUTPUTS, SIGNALS
+from ..sim.loop import PLANT_INPUTS, PLANT_OUTPUTS, SIGNALS
 from .keys import BUILTIN_FMUS
 from .scenario import (
     DEFAULT_FORMATS,

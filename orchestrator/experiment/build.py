@@ -28,7 +28,7 @@ from ..controller.servo import lq_servo
 from ..errors import DesignError
 from ..model.linear import linear_model
 from ..model.params import ParameterSet
-from ..sim.master import Loop
+from ..sim.loop import Loop
 
 
 def signal(spec: SignalSpec, stop_time: float, plant: ParameterSet | None = None) -> Signal:

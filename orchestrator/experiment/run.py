@@ -5,7 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..config.scenario import Scenario
-from ..sim.master import Result, run_loop
+from ..sim.loop import Result
+from ..sim.master import run_loop
 from .build import build_loop
 
 

@@ -21,7 +21,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from ..atomic import atomic_write
-from ..sim.master import Result
+from ..sim.loop import Result
 
 Runs = Sequence[tuple[str, Result]]
 

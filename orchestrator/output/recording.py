@@ -1,9 +1,9 @@
-"""Recorders of the master (`heli3dof.sim.master.Recorder`): where a run's samples go while it runs.
+"""Recorders of the master (`heli3dof.sim.recorder.Recorder`): where a run's samples go while it runs.
 
 The master hands every sample over in chunks (rows of the columns of SIGNALS); a recorder keeps
 what it wants, so that a run's memory does not grow with its length:
 
-- `heli3dof.sim.master.MemoryRecorder`: every n-th sample in memory (the Result's `data`);
+- `heli3dof.sim.recorder.MemoryRecorder`: every n-th sample in memory (the Result's `data`);
 - `SummaryRecorder`: nothing (batch runs that keep only their metrics);
 - `FileRecorder`: every n-th sample and the last, the selected signals, streamed into the files
   of a folder it is given: `signals.csv` (as `results_io.write_csv` writes it), `signals.mat`
@@ -28,7 +28,8 @@ import numpy as np
 
 from ..atomic import temporary_file
 from ..errors import Heli3DoFError
-from ..sim.master import COLUMN, SIGNALS, MemoryRecorder, Result
+from ..sim.loop import COLUMN, SIGNALS, Result
+from ..sim.recorder import MemoryRecorder
 
 STREAM_FORMATS = ("csv", "mat", "parquet")
 

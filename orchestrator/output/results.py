@@ -22,7 +22,7 @@ import numpy as np
 
 from heli3dof.atomic import atomic_file
 
-from ..sim.master import COLUMN, Result
+from ..sim.loop import COLUMN, Result
 
 if TYPE_CHECKING:
     from ..config.scenario import Scenario

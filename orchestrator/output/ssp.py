@@ -28,7 +28,7 @@ from ..errors import ConfigError, FMUError, Heli3DoFError
 from ..model.params import ParameterSet, available_sets, load_parameter_set
 from ..model.variables import INPUT_UNITS, OUTPUT_UNITS, load_table, parameter_defaults
 from ..paths import BUILD
-from ..sim.master import PLANT_INPUTS, PLANT_OUTPUTS
+from ..sim.loop import PLANT_INPUTS, PLANT_OUTPUTS
 
 NS_SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 NS_SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"

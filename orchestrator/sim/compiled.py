@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from .master import Loop
+    from .loop import Loop
 
 
 @dataclass(frozen=True)

@@ -21,121 +21,17 @@ loop (`heli3dof.sim.monolithic`) shares, so the two differ only by the plant's i
 from __future__ import annotations
 
 import math
-import mmap
 import pickle
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
 from ..blocks.control import Compensator, DisturbanceObserver, LQServo, Saturation
-from ..blocks.signals import Reference, Sensor, Signal
-from ..errors import Heli3DoFError
+from ..blocks.signals import Reference, Sensor
 from .compiled import CompiledLoop, compile_loop, noise_block
-
-PLANT_OUTPUTS = ("elevation", "pitch", "travel", "elevation_rate", "pitch_rate", "travel_rate")
-PLANT_INPUTS = ("V_f", "V_b", "w_d", "w_p", "w_t")
-EXCITATION_INPUTS = ("V_f", "V_b")  # the motors a voltage excitation can act on
-ESTIMATES = ("elevation_est", "pitch_est", "travel_est", "elevation_rate_est", "pitch_rate_est",
-             "travel_rate_est", "w_d_est")
-
-#: Every recorded signal, in column order, with its unit.
-SIGNALS: dict[str, str] = {
-    "time": "s",
-    **{name: ("rad" if i < 3 else "rad/s") for i, name in enumerate(PLANT_OUTPUTS)},
-    "elevation_meas": "rad", "pitch_meas": "rad", "travel_meas": "rad",
-    "elevation_ref": "rad", "travel_ref": "rad",
-    **{name: ("rad" if i < 3 else "rad/s" if i < 6 else "N.m") for i, name in enumerate(ESTIMATES)},
-    "u_f": "V", "u_b": "V",                   # servo output: deviation from hover
-    "V_comp": "V",                            # compensation voltage per motor
-    "V_f_cmd": "V", "V_b_cmd": "V",           # before the amplifier limit
-    "V_f": "V", "V_b": "V",                   # after it: what the plant receives
-    "w_d": "N.m", "w_p": "N.m", "w_t": "N.m",  # applied disturbance torques
-    # added last, so that the columns before keep their indices:
-    "V_f_exc": "V", "V_b_exc": "V",           # voltage excitation (part of V_f_cmd, V_b_cmd)
-}
-COLUMN = {name: i for i, name in enumerate(SIGNALS)}
-
-
-class Plant(Protocol):
-    """What the master needs of a plant: an FMU (`heli3dof.sim.plant.FMUPlant`) or the
-    monolithic reference (`heli3dof.sim.monolithic.ScipyPlant`)."""
-
-    def outputs(self) -> np.ndarray:
-        """The six outputs at the current time (rad, rad/s); may be a reused buffer."""
-        ...
-
-    def step(self, t: float, h: float, inputs: np.ndarray) -> None:
-        """Hold `inputs` ([V_f, V_b, w_d, w_p, w_t]) over [t, t + h] and advance."""
-        ...
-
-
-class PlantError(Heli3DoFError):
-    """The plant refused a step (FMU error status); the message says why."""
-
-
-@dataclass
-class Loop:
-    """The orchestrator side of one run: blocks and signals at the sample time `sample_time`."""
-
-    sample_time: float                 # s
-    stop_time: float                   # s
-    u0: float                          # V, hover voltage of the design model
-    servo: LQServo
-    observer: DisturbanceObserver | None
-    compensator: Compensator
-    saturation: Saturation
-    sensor: Sensor
-    reference: Reference
-    disturbances: dict[str, Signal] = field(default_factory=dict)  # "w_d", "w_p", "w_t"
-    excitation: dict[str, Signal] = field(default_factory=dict)    # "V_f", "V_b": V added to the command
-    max_angle: float = math.inf        # rad: |elevation|, |pitch| beyond: diverged (none: stops bound them)
-    max_rate: float = 50.0             # rad/s
-    # rad: while the measured elevation is at or below it (the arm on its lower stop), the servo's
-    # integrators hold (conditional integration, no windup on the stop); -inf: always integrate
-    integrator_hold_below: float = -math.inf
-    motors_off_at: float = math.inf    # s: from the first sample at or after it, both motors get 0 V
-
-    @property
-    def n_samples(self) -> int:
-        """Samples t_0 ... t_N recorded (N steps)."""
-        return int(round(self.stop_time / self.sample_time)) + 1
-
-    def reset(self) -> None:
-        """Every block back to its initial state (for reuse across runs)."""
-        for block in (self.servo, self.observer, self.sensor, self.reference, *self.disturbances.values(),
-                      *self.excitation.values()):
-            if block is not None:
-                block.reset()
-
-
-@dataclass
-class Result:
-    """A run: named signals (arrays with units), status and message.
-
-    `status` is `ok`, `diverged` (outputs left the physical range or stopped being finite) or
-    `error` (the plant refused a step); the arrays then end at the last good sample.
-    """
-
-    data: np.ndarray                   # (samples, len(SIGNALS))
-    status: str = "ok"
-    message: str = ""
-    units: dict[str, str] = field(default_factory=lambda: dict(SIGNALS))
-    notes: list[str] = field(default_factory=list)  # things the user should know (e.g. skipped parameters)
-    metrics: Any = None  # heli3dof.sim.metrics.Metrics of every sample, computed by the master on the fly
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        return self.data[:, COLUMN[name]]
-
-    @property
-    def names(self) -> list[str]:
-        return list(SIGNALS)
-
-    @property
-    def t_end(self) -> float:
-        """Time of the last recorded sample, s."""
-        return float(self.data[-1, 0]) if len(self.data) else 0.0
+from .loop import COLUMN, EXCITATION_INPUTS, PLANT_INPUTS, SIGNALS, Loop, Plant, PlantError, Result
+from .recorder import MemoryRecorder, Recorder
 
 
 class _PythonStepper:
@@ -168,76 +64,9 @@ def _stepper(plants: Sequence[Plant], inputs: np.ndarray, outputs: np.ndarray, h
     return _PythonStepper(plants, inputs, outputs, h)
 
 
-class Recorder(Protocol):
-    """Where a run's samples go (`heli3dof.output.recording`): the master hands over every sample
-    of a run, in order, in chunks; the recorder keeps what it wants (in memory, on disk)."""
-
-    def add(self, start: int, rows: np.ndarray) -> None:
-        """Samples `start, start + 1, ...` as rows of the columns of SIGNALS (a reused buffer:
-        copy what is kept)."""
-        ...
-
-    def finish(self, status: str, message: str) -> Result:
-        """The run has ended (status, message of Result): the Result, with what was kept."""
-        ...
-
     # A recorder may say `wants_samples = False` (it keeps none): the master then skips them.
     # It may offer its own rows (`MemoryRecorder.rows_for`, then `commit` of how many were
     # written): the master then writes the samples there instead of calling `add`.
-
-
-def fresh_array(shape: tuple[int, int]) -> np.ndarray:
-    """An uninitialised float64 array; a large one in its own private anonymous memory map. numpy
-    asks the kernel for transparent huge pages on large arrays (madvise), and on a machine whose
-    huge pages are defragmented on demand (a VM's, typically) a first write then costs ~1.4 us
-    per 248-byte row instead of ~0.09 with plain pages: more than the loop itself
-    (benchmarks: fresh_memory_64)."""
-    size = 8 * shape[0] * shape[1]
-    if size < FRESH_MAP_BYTES:
-        return np.empty(shape)
-    memory = mmap.mmap(-1, size, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)  # not shared: no shmem
-    return np.frombuffer(memory, dtype=np.float64).reshape(shape)
-
-
-class MemoryRecorder:
-    """Keeps every `every`-th sample and the last of `n` (sample indices from 0) in memory."""
-
-    def __init__(self, n: int, every: int = 1) -> None:
-        self.n, self.every = n, max(1, int(every))
-        self.data: np.ndarray | None = None  # allocated at the first sample: every row kept
-        self.count = 0
-
-    def _allocate(self) -> np.ndarray:
-        if self.data is None:
-            kept = (self.n - 1) // self.every + 1 + (1 if (self.n - 1) % self.every else 0)
-            self.data = fresh_array((kept, len(SIGNALS)))
-        return self.data
-
-    def rows_for(self, start: int, m: int) -> np.ndarray | None:
-        """Where samples start ... start + m - 1 go when every one is kept (the master writes them
-        there itself, saving a copy, then says with `commit` how many it wrote); None otherwise
-        (then `add`)."""
-        if self.every > 1:
-            return None
-        return self._allocate()[self.count:self.count + m]
-
-    def commit(self, m: int) -> None:
-        """The master has written m samples into the rows of `rows_for`."""
-        self.count += max(0, m)
-
-    def add(self, start: int, rows: np.ndarray) -> None:
-        self._allocate()
-        assert self.data is not None
-        if self.every > 1:
-            index = np.arange(start, start + len(rows))
-            rows = rows[(index % self.every == 0) | (index == self.n - 1)]
-        self.data[self.count:self.count + len(rows)] = rows
-        self.count += len(rows)
-
-    def finish(self, status: str, message: str) -> Result:
-        data = np.zeros((0, len(SIGNALS))) if self.data is None else self.data[:self.count]
-        self.data = None
-        return Result(data, status, message)
 
 
 #: Engines of `run_loops`: "auto" (the native kernel when it can run the loops, else Python),
@@ -246,7 +75,6 @@ ENGINES = ("auto", "native", "python")
 CHUNK_BYTES = 32 << 20           # working rows per chunk, all runs together
 CHUNK_MIN, CHUNK_MAX = 1024, 4096  # a single run's buffers stay small and warm (~1 MB)
 NOISE_BLOCK = 4096               # noise samples drawn at a time (the sensor's stream)
-FRESH_MAP_BYTES = 4 << 20        # recorded arrays from this size on get their own memory map
 
 
 def run_loop(plant: Plant, loop: Loop, recorder: Recorder | None = None, engine: str = "auto") -> Result:
@@ -354,8 +182,6 @@ def _kernel_refusal(plants: Sequence[Plant], loops: Sequence[Loop],
     exactly (a subclass may change a block's behaviour), the fields of Loop and CompiledLoop
     (a new one may), and the FMU plants. A change to a shipped block's behaviour that shows in
     none of them must add its own refusal here."""
-    from ..blocks.control import Compensator, DisturbanceObserver, LQServo, Saturation
-    from ..blocks.signals import Reference, Sensor
 
     known = {"servo": (LQServo,), "observer": (DisturbanceObserver, type(None)),
              "compensator": (Compensator,), "saturation": (Saturation,), "sensor": (Sensor,),

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from .master import COLUMN, Result
+from .loop import COLUMN, Result
 
 SETTLING_FRACTION = 0.02
 SETTLING_BAND = 2e-3  # rad

@@ -151,7 +151,7 @@ class HeliKernel(ctypes.Structure):
 
 
 MAX_COLUMNS = 128  # kernel.c: the widest input of the affine map
-N_SIGNALS = 31     # kernel.c: the columns of heli3dof.sim.master.SIGNALS it records
+N_SIGNALS = 31     # kernel.c: the columns of heli3dof.sim.loop.SIGNALS it records
 
 
 class Kernel:
@@ -160,7 +160,7 @@ class Kernel:
     `W` (runs x width): the working rows, laid out as `heli3dof.sim.compiled.Layout`; `F` (runs x
     nout x ns, C order); `q` (runs x 3), `v_max`, `u0` (V), `gain` (compensation, V per N m) per
     run, `limits` (runs x 6), `hold_below` (runs, rad) and `off_sample` (runs, int64: the gates of
-    `heli3dof.sim.master.Loop`), `source` (runs, int64: which of the exogenous blocks of `run` a run
+    `heli3dof.sim.loop.Loop`), `source` (runs, int64: which of the exogenous blocks of `run` a run
     reads); `ended` (int64), `status` (int32), `fmi_status` (int32), `y_end`
     (runs x 6) are written by the kernel. The metrics of the samples `every` keeps are kept per run
     in `metrics` (HeliMetrics), their last `tail_capacity` samples' [t, w_d_est, w_d] in `tails`.

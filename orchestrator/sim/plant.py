@@ -27,7 +27,7 @@ from fmpy.model_description import ModelDescription
 
 from ..errors import FMUError
 from ..model.variables import INPUT_UNITS, OUTPUT_UNITS
-from .master import PLANT_INPUTS, PLANT_OUTPUTS, PlantError
+from .loop import PLANT_INPUTS, PLANT_OUTPUTS, PlantError
 
 REQUIRED_INPUTS = ("V_f", "V_b", "w_d")
 BUILTIN = {"builtin": 2, "builtin-fmi3": 3}
@@ -117,7 +117,7 @@ def model_description(path: str | Path, what: str = "FMU") -> Any:
 
 
 class FMUPlant:
-    """One FMU instance stepped by the master (see `heli3dof.sim.master.Plant`)."""
+    """One FMU instance stepped by the master (see `heli3dof.sim.loop.Plant`)."""
 
     def __init__(self, path: str | Path, parameters: Mapping[str, float] | None = None,
                  variable_map: Mapping[str, str] | None = None,

@@ -163,7 +163,7 @@ static void metrics_add(const HeliKernel *k, HeliMetrics *m, const double *w, do
     m->count = j + 1;
 }
 
-/* The sample as the columns of heli3dof.sim.master.SIGNALS, in master._signals' arithmetic. */
+/* The sample as the columns of heli3dof.sim.loop.SIGNALS, in master._signals' arithmetic. */
 static void record(const HeliKernel *k, size_t r, const double *w, double t, double *out) {
     const double *q = k->q + 3 * r;
     out[0] = t;
