@@ -14,6 +14,7 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/heli3dof build-fmu
 	$(BIN)/ruff check orchestrator tests benchmarks
+	$(BIN)/lint-imports
 	$(BIN)/mypy
 	$(BIN)/pytest
 
@@ -22,6 +23,7 @@ fmu: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check orchestrator tests benchmarks
+	$(BIN)/lint-imports
 
 typecheck: $(STAMP)
 	$(BIN)/mypy
