@@ -402,11 +402,27 @@ def generate(out: Path, model: Model) -> None:
     (out / "variables.h").write_text(render_header(model))
 
 
+def _forget_other_source(source: Path, build_dir: Path) -> None:
+    """A build folder configured for another source folder (the sources moved, or the checkout
+    did) is removed: CMake refuses to reuse it ("does not match the source ... used to generate
+    cache")."""
+    cache = build_dir / "CMakeCache.txt"
+    if not cache.is_file():
+        return
+    for line in cache.read_text(errors="replace").splitlines():
+        if line.startswith("CMAKE_HOME_DIRECTORY:"):
+            configured = Path(line.partition("=")[2].strip())
+            if configured.resolve() != Path(source).resolve():
+                shutil.rmtree(build_dir)
+            return
+
+
 def cmake_build(source: Path, build_dir: Path, options: dict[str, str] | None = None) -> None:
     """Configure and build a CMake project; FMUError with the compiler's output on failure."""
     cmake = shutil.which("cmake")
     if cmake is None:
         raise FMUError("cmake was not found on PATH: it is needed to build the plant FMU")
+    _forget_other_source(source, build_dir)
     build_dir.mkdir(parents=True, exist_ok=True)
     configure = [cmake, "-S", str(source), "-B", str(build_dir)]
     configure += [f"-D{k}={v}" for k, v in (options or {}).items()]
