@@ -215,6 +215,9 @@ def process_figures(ctx: Context, quick: bool, log: Callable[[str], None]) -> di
     out: dict[str, Any] = {}
     long_runs = ((60.0, "run_60s"), (120.0 if quick else 3600.0, "run_long"),
                  (120.0 if quick else 86400.0, "run_24h"))
+    # one run first, not measured: it caches the scenario's design (build/cache/design/), as a
+    # user's first run does; the measured runs are then a user's every later run
+    bp.peak_of_run(work, "warm-up", 1.0)
     for stop, key in long_runs:
         try:
             out[key] = bp.peak_of_run(work, key.replace("_", "-"), stop)

@@ -82,7 +82,7 @@ TARGETS = (
            "simulate_fmu", "ours", "us_per_step_with_setup", ">=", 2.0),
     Target("run_24h_peak_rss", "24 h simulated at Ts = 1 ms, CSV every 10 ms: peak RSS of the whole "
            "heli3dof run process, MB", "run_24h.peak_rss_mb", "", "", "<=", 250.0),
-    Target("long_run_peak_growth", "peak RSS of a 3600 s run minus that of a 60 s run, MB",
+    Target("long_run_peak_growth", "peak RSS of a 3600 s run and that of a 60 s run differ by, MB",
            "run_long_minus_60s_mb", "", "", "<=", 20.0),
     Target("whole_process_vs_plain_script", "heli3dof run of the experiment, CSV only, whole process, over a "
            "plain fmpy script doing the same end to end (wall time)",
@@ -122,7 +122,7 @@ def process_values(process: dict[str, Any]) -> dict[str, float | None]:
     sampled = process.get("batch_10000", {}).get("sampled_sum_peak_mb") or {}
     return {
         "run_24h.peak_rss_mb": get("run_24h", "peak_rss_mb"),
-        "run_long_minus_60s_mb": None if long is None or short is None else long - short,
+        "run_long_minus_60s_mb": None if long is None or short is None else abs(long - short),
         "whole_process_ratio": (whole["heli3dof_run"] / whole["plain_fmpy_script"]
                                 if {"heli3dof_run", "plain_fmpy_script"} <= set(whole) else None),
         "batch_10000.pss_mb": sampled.get("pss_sum_mb"),
