@@ -85,7 +85,7 @@ def study_text(name: str, runs: int, stop_time: float, onset: float) -> str:
 
 
 def max_rss_mb() -> float:
-    """Peak RSS of this process (VmHWM: ru_maxrss would include the parent's peak, see batch.py)."""
+    """Peak RSS of this process (VmHWM: ru_maxrss would include the parent's peak, see studies/worker.py)."""
     from heli3dof.studies.worker import max_rss_kb
 
     return max_rss_kb() / 1024.0
@@ -350,7 +350,7 @@ def markdown(r: dict[str, Any]) -> str:
                   "`scenarios/studies/plant-swap.toml` (8 runs of the 30 s paper experiment on four "
                   f"plants), the whole batch with 1 and with 2 workers, interleaved, median of "
                   f"{swap['repetitions']}: tasks are "
-                  f"sized from the runs and the workers (`batch.task_size`: {last['task_size']} run(s) per "
+                  f"sized from the runs and the workers (`studies.schedule.task_size`: {last['task_size']} run(s) per "
                   f"task, {last['tasks']} tasks), so both workers get work "
                   f"(tasks per worker {last['worker_tasks']}; `batch.json` records `worker_tasks`, "
                   "`worker_busy_s` and `worker_utilisation`).", "",
