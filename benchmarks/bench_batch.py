@@ -350,8 +350,8 @@ def markdown(r: dict[str, Any]) -> str:
                   "`scenarios/studies/plant-swap.toml` (8 runs of the 30 s paper experiment on four "
                   f"plants), the whole batch with 1 and with 2 workers, interleaved, median of "
                   f"{swap['repetitions']}: tasks are "
-                  f"sized from the runs and the workers (`studies.schedule.task_size`: {last['task_size']} run(s) per "
-                  f"task, {last['tasks']} tasks), so both workers get work "
+                  f"sized from the runs and the workers (`studies.schedule.task_size`: "
+                  f"{last['task_size']} run(s) per task, {last['tasks']} tasks), so both workers get work "
                   f"(tasks per worker {last['worker_tasks']}; `batch.json` records `worker_tasks`, "
                   "`worker_busy_s` and `worker_utilisation`).", "",
                   "| workers | s in all | s computing | worker utilisation | CPUs taken by other processes |",

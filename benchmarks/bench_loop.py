@@ -115,6 +115,8 @@ def ours_python(ctx: Context) -> Bench:
 # --- entries: runs in lockstep ------------------------------------------------------------------
 
 LOCKSTEP_RUNS = 64
+#: repetitions (at least) of the summary-only lockstep entries, whose 256/64 ratio is a target
+SUMMARY_REPEATS = 9
 
 
 def _lockstep_once(ctx: Context, runs: int, summary: bool) -> Sample:
@@ -155,7 +157,10 @@ def _lockstep_bench(ctx: Context, runs: int, summary: bool) -> Bench:
                  f"(native kernel), {kept}; per run-step",
                  f"run_loops (setup: {runs} FMUPlant constructions)",
                  runs * ctx.steps, once=lambda: _lockstep_once(ctx, runs, summary),
-                 check=lambda results: _check_lockstep(ctx, results), max_repeats=3)
+                 check=lambda results: _check_lockstep(ctx, results),
+                 # recorded: ~1 GB per repetition; summary only: the 256-vs-64 ratio sits at its
+                 # target (equal costs per run-step), so its medians get more repetitions
+                 max_repeats=None if summary else 3, min_repeats=SUMMARY_REPEATS if summary else 0)
 
 
 def lockstep_64(ctx: Context) -> Bench:
@@ -255,14 +260,15 @@ def run_benchmarks(horizon: float, repeats: int, mode: str = "full",
     with tempfile.TemporaryDirectory(prefix="heli3dof-bench-") as tmp:
         ctx = make_context(horizon, repeats, Path(tmp))
         benches = [_prepare(factory, ctx) for factory in ENTRIES]
-        for rep in range(repeats):
+        rounds = max((b.repetitions(repeats) for b in benches), default=repeats)
+        for rep in range(rounds):
             done = []
             for bench in benches:
-                if bench.once is not None and len(bench.samples) < (bench.max_repeats or repeats):
+                if bench.once is not None and len(bench.samples) < bench.repetitions(repeats):
                     _run_once(bench)
                     if bench.samples and bench.status == "ok":
                         done.append(f"{bench.name} {bench.samples[-1].seconds:.3f} s")
-            log(f"repetition {rep + 1}/{repeats}: " + ", ".join(done))
+            log(f"repetition {rep + 1}/{rounds}: " + ", ".join(done))
         figures = {b.name: summarise(b) for b in benches}
         benches.clear()  # the lockstep results (about 1 GB) before the fresh processes
         proc = process_figures(ctx, mode == "quick", log) if process else {}

@@ -128,7 +128,12 @@ class Bench:
     steps: int                                  # steps per run (the per-step divisor)
     once: Callable[[], Sample] | None = None    # None: skipped or pending
     check: Callable[[Any], dict[str, Any]] | None = None
-    max_repeats: int | None = None
+    max_repeats: int | None = None              # at most this many repetitions (memory)
+    min_repeats: int = 0                        # at least this many (a ratio close to its target)
+
+    def repetitions(self, repeats: int) -> int:
+        """How many repetitions this entry gets when the run asks for `repeats`."""
+        return self.max_repeats if self.max_repeats is not None else max(repeats, self.min_repeats)
     status: str = "ok"                          # ok | skipped | pending | error
     message: str = ""
     extra: dict[str, Any] = field(default_factory=dict)

@@ -229,19 +229,20 @@ def markdown(results: dict[str, Any]) -> str:
         "# Benchmark results", "",
         f"`python -m benchmarks.bench_loop{' --quick' if results['mode'] == 'quick' else ''}`, {m['date']}: "
         f"{results['horizon_s']:g} s at Ts = {results['sample_time_s'] * 1e3:g} ms "
-        f"({results['steps']} steps), median of {results['repetitions']} repetition(s).", "",
+        f"({results['steps']} steps), median of {results['repetitions']} repetition(s) (the summary-only "
+        f"lockstep entries: of their own count, column `reps`).", "",
         f"Machine: {m['cpu_model']}, {m['cpus_usable']} usable CPUs, {m['platform']}; Python {m['python']}, "
         f"numpy {m['numpy']}, fmpy {m['fmpy']}, python-control {m['control']}; load average at start "
         f"{', '.join(f'{x:.2f}' for x in m['load_average'] or [])}.", "",
-        "| entry | µs per step | steps/s | µs per step with setup | MB kept per run | what runs | "
+        "| entry | µs per step | steps/s | µs per step with setup | MB kept per run | reps | what runs | "
         "what is timed |",
-        "| --- | ---: | ---: | ---: | ---: | --- | --- |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | --- | --- |",
     ]
     for name, f in figures.items():
         timed = f["timed"] if f["status"] == "ok" else f"{f['status']}: {f['message']}"
         lines.append(f"| {name} | {_fmt(f['us_per_step'], '.3f')} | {_fmt(f['steps_per_s'], ',.0f')} | "
                      f"{_fmt(f['us_per_step_with_setup'], '.3f')} | "
-                     f"{_fmt(f.get('mb_kept_per_run'), '.1f')} | "
+                     f"{_fmt(f.get('mb_kept_per_run'), '.1f')} | {f.get('repetitions', '')} | "
                      f"{f['description']} | {timed} |")
     lines += process_markdown(results.get("process", {}))
     lines += ["", "| target | ratio | wanted | verdict |", "| --- | ---: | ---: | --- |"]
