@@ -64,11 +64,6 @@ def _stepper(plants: Sequence[Plant], inputs: np.ndarray, outputs: np.ndarray, h
     return _PythonStepper(plants, inputs, outputs, h)
 
 
-    # A recorder may say `wants_samples = False` (it keeps none): the master then skips them.
-    # It may offer its own rows (`MemoryRecorder.rows_for`, then `commit` of how many were
-    # written): the master then writes the samples there instead of calling `add`.
-
-
 #: Engines of `run_loops`: "auto" (the native kernel when it can run the loops, else Python),
 #: "native" (the kernel, or ValueError saying why not), "python" (the reference).
 ENGINES = ("auto", "native", "python")

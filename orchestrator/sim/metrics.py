@@ -164,9 +164,7 @@ class OnlineMetrics:
         self.count += m
 
     def _time(self, j: int) -> float:
-        """Time of the j-th sample added (s): sample j * every of the run, the last one n - 1;
-        the time column's value."""
-        return min(j * self.every, self.n - 1) * self.ts
+        return _kept_time(j, self.every, self.n, self.ts)
 
     def finish(self, status: str, message: str) -> Metrics:
         """The metrics of the samples added (those of `compute_metrics` on them as one Result)."""
@@ -184,17 +182,13 @@ def native_metrics(m: Any, ring: np.ndarray, n: int, sample_time: float, every: 
     dev = m.whole if onset is None else m.since
 
     def time(j: int) -> float:
-        return min(j * max(1, int(every)), n - 1) * sample_time
+        return _kept_time(j, max(1, int(every)), n, sample_time)
 
     def settling(band: float, start: float, count: int, time: Callable[[int], float]) -> float | None:
         # the stack's values fall from bottom to top: the last sample outside the band is the
         # topmost entry above it
         last = next((int(dev.index[i]) for i in range(dev.size - 1, -1, -1) if dev.value[i] > band), None)
-        if last is None:
-            return 0.0
-        if last == count - 1:
-            return None
-        return max(0.0, time(last + 1) - start)
+        return _settled_after(last, start, count, time)
 
     kept = min(count, len(ring))
     tail = ring[np.arange(count - kept, count) % len(ring)]
@@ -227,6 +221,22 @@ def _online_metrics(status: str, message: str, count: int, onset_index: int | No
         peak_voltage=peak_voltage, time_saturated=float(clamped) * dt)
 
 
+def _kept_time(j: int, every: int, n: int, sample_time: float) -> float:
+    """Time of the j-th sample kept (s): sample j * every of the run, the last one n - 1; the
+    time column's value."""
+    return min(j * every, n - 1) * sample_time
+
+
+def _settled_after(last: int | None, start: float, count: int, time: Callable[[int], float]) -> float | None:
+    """The settling time when `last` is the last of `count` samples kept outside the band (None:
+    none was): 0, None when it is the last sample (not settled), else from `start` to the next."""
+    if last is None:
+        return 0.0
+    if last == count - 1:
+        return None
+    return max(0.0, time(last + 1) - start)
+
+
 class _Deviation:
     """Running figures of the elevation error from some sample on."""
 
@@ -257,9 +267,4 @@ class _Deviation:
     def settling_time(self, band: float, start: float, n: int, time: Callable[[int], float]) -> float | None:
         """`settling_time` of these samples: from the last one outside the band."""
         outside = [int(k[v > band][-1]) for v, k in self.records if (v > band).any()]
-        if not outside:
-            return 0.0
-        last = outside[-1]
-        if last == n - 1:
-            return None
-        return max(0.0, time(last + 1) - start)
+        return _settled_after(outside[-1] if outside else None, start, n, time)

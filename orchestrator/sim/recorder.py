@@ -25,6 +25,10 @@ class Recorder(Protocol):
         """The run has ended (status, message of Result): the Result, with what was kept."""
         ...
 
+    # A recorder may say `wants_samples = False` (it keeps none): the master then skips them.
+    # It may offer its own rows (`MemoryRecorder.rows_for`, then `commit` of how many were
+    # written): the master then writes the samples there instead of calling `add`.
+
 
 #: B: recorded arrays from this size on get their own memory map
 FRESH_MAP_BYTES = 4 << 20
