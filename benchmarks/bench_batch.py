@@ -26,10 +26,8 @@ stays 0 (the JSON says which).
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
-import platform
 import resource
 import statistics
 import subprocess
@@ -39,6 +37,8 @@ import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from .machine import machine_info as base_machine_info
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -92,26 +92,11 @@ def max_rss_mb() -> float:
 
 
 def machine_info() -> dict[str, Any]:
-    """Platform, CPU, versions, date (UTC), load."""
+    """The machine record (`benchmarks.machine`) with numpy's and dask's versions."""
     import dask
     import numpy
 
-    cpu = platform.processor()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
-    except OSError:
-        pass
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                cwd=HERE, timeout=10).stdout.strip() or None
-    except (OSError, subprocess.TimeoutExpired):
-        commit = None
-    return {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-            "platform": platform.platform(), "cpu_model": cpu, "cpu_count": os.cpu_count(),
-            "cpus_usable": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
-            "load_average": list(os.getloadavg()), "python": platform.python_version(),
-            "numpy": numpy.__version__, "dask": dask.__version__, "git_commit": commit}
+    return base_machine_info(numpy=numpy.__version__, dask=dask.__version__)
 
 
 # --- throughput -------------------------------------------------------------------------------

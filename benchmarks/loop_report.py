@@ -3,11 +3,8 @@ the machine, and the Markdown of `benchmarks/results.md`."""
 
 from __future__ import annotations
 
-import datetime
 import os
-import platform
 import statistics
-import subprocess
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +17,8 @@ import scipy
 
 from heli3dof.sim.loop import Result
 
-from .loop_harness import HERE, Bench
+from .loop_harness import Bench
+from .machine import machine_info as base_machine_info
 
 
 def summarise(bench: Bench) -> dict[str, Any]:
@@ -154,30 +152,9 @@ def evaluate(target: Target, figures: dict[str, dict[str, Any]],
 
 
 def machine_info() -> dict[str, Any]:
-    """Platform, CPU, versions, date (UTC), load: what the figures were measured on."""
-    cpu = platform.processor()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
-    except OSError:
-        pass
-    info: dict[str, Any] = {
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "platform": platform.platform(), "machine": platform.machine(), "cpu_model": cpu,
-        "cpu_count": os.cpu_count(),
-        "cpus_usable": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
-        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
-        "python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
-        "fmpy": fmpy.__version__, "control": ct.__version__,
-        "OPENBLAS_CORETYPE": os.environ.get("OPENBLAS_CORETYPE"),
-    }
-    try:
-        git = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                             cwd=HERE, timeout=10)
-        info["git_commit"] = git.stdout.strip() or None
-    except (OSError, subprocess.TimeoutExpired):
-        info["git_commit"] = None
-    return info
+    """The machine record (`benchmarks.machine`) with the loop's libraries and BLAS setting."""
+    return base_machine_info(numpy=np.__version__, scipy=scipy.__version__, fmpy=fmpy.__version__,
+                             control=ct.__version__, OPENBLAS_CORETYPE=os.environ.get("OPENBLAS_CORETYPE"))
 
 
 def checks_summary(figures: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
