@@ -1,6 +1,6 @@
 """Where a batch's tasks run: in this process (`InlineBackend`) or on worker processes
 (`ProcessBackend`: forked on Linux while this process has no other thread, else spawned; a dead
-or hung worker replaced and its runs retried alone); `run_tasks` picks one."""
+or hung worker replaced and its runs retried alone); `heli3dof.studies.batch.run_batch` picks one."""
 
 from __future__ import annotations
 
@@ -74,8 +74,6 @@ def _quick_exit() -> None:
         with contextlib.suppress(Exception):
             stream.flush()
     os._exit(0)
-
-
 
 
 def _worker_main(conn: Any, study: Study, settings: Settings, forked: bool = False) -> None:
