@@ -71,3 +71,12 @@ def test_run_command_refuses_an_unfit_fmu(fmus: dict[int, str], tmp_path: Path) 
     assert done.returncode != 0
     assert "Traceback" not in done.stderr
     assert "missing input w_d" in done.stderr and "unit 'deg'" in done.stderr
+
+
+def test_the_schema_knows_the_builtin_fmus_the_plant_handle_resolves() -> None:
+    """`plant.fmu` names the config accepts (kept light for the command's start-up) are those
+    `resolve_fmu` builds and resolves."""
+    from heli3dof.config.keys import BUILTIN_FMUS
+    from heli3dof.sim.plant import BUILTIN
+
+    assert BUILTIN_FMUS == tuple(BUILTIN)
