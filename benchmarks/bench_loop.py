@@ -28,8 +28,10 @@ quantisation. The entries (see README.md for what each one times):
   allocated and written once (as MemoryRecorder allocates them, and with np.empty): what the
   fresh memory alone costs per run-step.
 
-Repetitions are interleaved (repetition 1 of every entry, then repetition 2, ...) so that a
-slow phase of a shared machine hits all entries alike; each figure is the median. Speed targets
+Repetitions are interleaved (repetition 1 of every entry, then repetition 2, ...; every other
+round in reverse order) so that a slow phase of a shared machine hits all entries alike, and the
+in-process entries run pinned to one CPU; each figure is the median. The 256-vs-64 target is the
+median of the rounds' paired ratios, its 64-run repetitions as long as its 256-run ones. Speed targets
 are ratios (`TARGETS`); a missed target prints MISSED and a failed trajectory check FAILED,
 but the exit status stays 0 (the JSON says which): the figures are for the lead to act on.
 
@@ -43,6 +45,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -116,26 +119,32 @@ def ours_python(ctx: Context) -> Bench:
 
 LOCKSTEP_RUNS = 64
 #: repetitions (at least) of the summary-only lockstep entries, whose 256/64 ratio is a target
-SUMMARY_REPEATS = 9
+SUMMARY_REPEATS = 15
 
 
-def _lockstep_once(ctx: Context, runs: int, summary: bool) -> Sample:
+def _lockstep_once(ctx: Context, runs: int, summary: bool, groups: int = 1) -> Sample:
+    """`groups` groups of `runs` runs in lockstep, one group after the other (the times summed)."""
     from heli3dof.output.recording import SummaryRecorder
     from heli3dof.sim.master import run_loops
 
-    loops = [paper_loop(ctx.design, ctx.horizon) for _ in range(runs)]
-    t0 = time.perf_counter()
-    plants = [FMUPlant(ctx.fmu, ctx.params, initial_inputs=ctx.hover, instance_name=f"plant{i}")
-              for i in range(runs)]
-    t1 = time.perf_counter()
-    results = run_loops(plants, loops, recorders=[SummaryRecorder() for _ in loops] if summary else None)
-    t2 = time.perf_counter()
-    for plant in plants:
-        plant.close()
-    bad = [r for r in results if r.status != "ok"]
-    if bad:
-        raise RuntimeError(f"{len(bad)} lockstep runs ended '{bad[0].status}': {bad[0].message}")
-    return Sample(t2 - t1, t1 - t0, results)
+    seconds = setup = cpu = 0.0
+    results: list[Result] = []
+    for _ in range(groups):
+        loops = [paper_loop(ctx.design, ctx.horizon) for _ in range(runs)]
+        results = []  # the last group's results are the check's (one group of 64 recorded: ~1 GB)
+        t0 = time.perf_counter()
+        plants = [FMUPlant(ctx.fmu, ctx.params, initial_inputs=ctx.hover, instance_name=f"plant{i}")
+                  for i in range(runs)]
+        t1, c1 = time.perf_counter(), time.process_time()
+        results = run_loops(plants, loops, recorders=[SummaryRecorder() for _ in loops] if summary else None)
+        t2, c2 = time.perf_counter(), time.process_time()
+        seconds, setup, cpu = seconds + (t2 - t1), setup + (t1 - t0), cpu + (c2 - c1)
+        for plant in plants:
+            plant.close()
+        bad = [r for r in results if r.status != "ok"]
+        if bad:
+            raise RuntimeError(f"{len(bad)} lockstep runs ended '{bad[0].status}': {bad[0].message}")
+    return Sample(seconds, setup, results, cpu_seconds=cpu)
 
 
 def _check_lockstep(ctx: Context, results: list[Result]) -> dict[str, Any]:
@@ -149,18 +158,21 @@ def _check_lockstep(ctx: Context, results: list[Result]) -> dict[str, Any]:
     return out
 
 
-def _lockstep_bench(ctx: Context, runs: int, summary: bool) -> Bench:
+def _lockstep_bench(ctx: Context, runs: int, summary: bool, groups: int = 1) -> Bench:
     kept = ("summary only (no samples kept, metrics on the fly)" if summary
             else "every signal recorded in memory")
     name = f"lockstep_{runs}" + ("_summary" if summary else "")
+    each = (f"; each repetition {groups} groups of {runs} one after the other (as much work and wall "
+            f"time as one of {groups * runs})" if groups > 1 else "")
     return Bench(name, f"{runs} runs of the experiment in one process, stepped in lockstep by run_loops "
-                 f"(native kernel), {kept}; per run-step",
-                 f"run_loops (setup: {runs} FMUPlant constructions)",
-                 runs * ctx.steps, once=lambda: _lockstep_once(ctx, runs, summary),
+                 f"(native kernel), {kept}; per run-step{each}",
+                 f"run_loops (setup: {runs} FMUPlant constructions" + (" per group)" if groups > 1 else ")"),
+                 groups * runs * ctx.steps, once=lambda: _lockstep_once(ctx, runs, summary, groups),
                  check=lambda results: _check_lockstep(ctx, results),
                  # recorded: ~1 GB per repetition; summary only: the 256-vs-64 ratio sits at its
-                 # target (equal costs per run-step), so its medians get more repetitions
-                 max_repeats=None if summary else 3, min_repeats=SUMMARY_REPEATS if summary else 0)
+                 # target (equal costs per run-step), so its paired ratios get more rounds
+                 max_repeats=None if summary else 3,
+                 min_repeats=SUMMARY_REPEATS if summary and ctx.repeats > 1 else 0)
 
 
 def lockstep_64(ctx: Context) -> Bench:
@@ -169,8 +181,10 @@ def lockstep_64(ctx: Context) -> Bench:
 
 
 def lockstep_64_summary(ctx: Context) -> Bench:
-    """64 runs in lockstep, summary only."""
-    return _lockstep_bench(ctx, LOCKSTEP_RUNS, summary=True)
+    """64 runs in lockstep, summary only; a repetition is 4 groups of 64, as long as one of
+    `lockstep_256_summary`: a repetition that lasts 4x as long meets more of the shared machine's
+    interruptions, which the median of short repetitions leaves out."""
+    return _lockstep_bench(ctx, LOCKSTEP_RUNS, summary=True, groups=4)
 
 
 def lockstep_256_summary(ctx: Context) -> Bench:
@@ -261,14 +275,20 @@ def run_benchmarks(horizon: float, repeats: int, mode: str = "full",
         ctx = make_context(horizon, repeats, Path(tmp))
         benches = [_prepare(factory, ctx) for factory in ENTRIES]
         rounds = max((b.repetitions(repeats) for b in benches), default=repeats)
-        for rep in range(rounds):
-            done = []
-            for bench in benches:
-                if bench.once is not None and len(bench.samples) < bench.repetitions(repeats):
-                    _run_once(bench)
-                    if bench.samples and bench.status == "ok":
-                        done.append(f"{bench.name} {bench.samples[-1].seconds:.3f} s")
-            log(f"repetition {rep + 1}/{rounds}: " + ", ".join(done))
+        machine["pinned_cpu"], unpin = pin_to_one_cpu()
+        try:
+            for rep in range(rounds):
+                done = []
+                # every other round in reverse order: what runs next to what alternates (the paired
+                # targets compare entries that run one after the other, in both orders)
+                for bench in benches if rep % 2 == 0 else benches[::-1]:
+                    if bench.once is not None and len(bench.samples) < bench.repetitions(repeats):
+                        _run_once(bench)
+                        if bench.samples and bench.status == "ok":
+                            done.append(f"{bench.name} {bench.samples[-1].seconds:.3f} s")
+                log(f"repetition {rep + 1}/{rounds}: " + ", ".join(done))
+        finally:
+            unpin()  # the whole-process figures run batches with 2 workers
         figures = {b.name: summarise(b) for b in benches}
         benches.clear()  # the lockstep results (about 1 GB) before the fresh processes
         proc = process_figures(ctx, mode == "quick", log) if process else {}
@@ -280,6 +300,19 @@ def run_benchmarks(horizon: float, repeats: int, mode: str = "full",
             "targets": targets,
             "ratios": {k: ratio(figures, n, d, f) for k, n, d, f in RATIOS},
             "checks": checks_summary(figures)}
+
+
+def pin_to_one_cpu() -> tuple[int | None, Callable[[], None]]:
+    """Pin this process (and the C drivers it starts) to its last usable CPU for the in-process
+    entries: the scheduler then never moves a run between CPUs (on this 2-vCPU VM the paired
+    256/64 ratios spread +-1 % pinned against +-3 % unpinned). The CPU (None where Linux's
+    affinity call is missing) and the call that undoes it."""
+    if not hasattr(os, "sched_setaffinity"):
+        return None, lambda: None
+    before = os.sched_getaffinity(0)
+    cpu = max(before)
+    os.sched_setaffinity(0, {cpu})
+    return cpu, lambda: os.sched_setaffinity(0, before)
 
 
 def _prepare(factory: BenchFactory, ctx: Context) -> Bench:

@@ -116,6 +116,7 @@ class Sample:
     seconds: float                 # s, the timed region (see Bench.timed)
     setup_seconds: float = 0.0     # s, instantiate to initialised, when timed separately
     result: Any = None             # what the run produced (for the checks)
+    cpu_seconds: float | None = None  # s, CPU time of this process in the timed region, when taken
 
 
 @dataclass

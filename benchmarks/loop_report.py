@@ -28,6 +28,8 @@ def summarise(bench: Bench) -> dict[str, Any]:
                            "repetitions": len(bench.samples), **bench.extra}
     fig["seconds"] = [s.seconds for s in bench.samples]
     fig["setup_seconds"] = [s.setup_seconds for s in bench.samples]
+    if any(s.cpu_seconds is not None for s in bench.samples):
+        fig["cpu_seconds"] = [s.cpu_seconds for s in bench.samples]
     for key in ("median_s", "median_setup_s", "us_per_step", "us_per_step_with_setup", "steps_per_s"):
         fig[key] = None
     if bench.samples:
@@ -55,7 +57,8 @@ def kept_mb(result: Any) -> float | None:
 
 @dataclass(frozen=True)
 class Target:
-    """ratio = figures[num][field] / figures[den][field], compared with `threshold`."""
+    """ratio = figures[num][field] / figures[den][field], compared with `threshold`; or, `paired`,
+    the median over the repetitions of num's per-step time over den's of the same round (`paired`)."""
 
     key: str
     text: str
@@ -64,6 +67,7 @@ class Target:
     field: str
     op: str                 # ">=" or "<="
     threshold: float
+    paired: bool = False
 
 
 TARGETS = (
@@ -75,7 +79,8 @@ TARGETS = (
     Target("lockstep_vs_plain_fmpy", "64 runs in lockstep, every sample recorded, at least 40x the plain "
            "loop's per-run-step rate", "plain_fmpy", "lockstep_64", "us_per_step", ">=", 40.0),
     Target("lockstep_256_vs_64", "256 runs in lockstep no slower per run-step than 64 (both summary only; "
-           "256 / 64)", "lockstep_256_summary", "lockstep_64_summary", "us_per_step", "<=", 1.0),
+           "256 / 64, median of the rounds' paired ratios)", "lockstep_256_summary", "lockstep_64_summary",
+           "us_per_step", "<=", 1.0, paired=True),
     Target("ours_vs_simulate_fmu", "ours at least 2x the steps/s of fmpy's simulate_fmu (both with setup)",
            "simulate_fmu", "ours", "us_per_step_with_setup", ">=", 2.0),
     Target("run_24h_peak_rss", "24 h simulated at Ts = 1 ms, CSV every 10 ms: peak RSS of the whole "
@@ -134,21 +139,52 @@ def ratio(figures: dict[str, dict[str, Any]], num: str, den: str, key: str) -> f
     return None if a is None or b is None or b == 0 else a / b
 
 
+def paired_ratios(figures: dict[str, dict[str, Any]], num: str, den: str,
+                  key: str = "seconds") -> list[float]:
+    """Per round: num's time per step over den's (`key`: "seconds" wall, "cpu_seconds" CPU time).
+    Entries run one after the other within a round (in both orders, alternately), so a round's
+    ratio sees the same load on both sides; the load's drift between rounds cancels."""
+    a, b = figures.get(num, {}), figures.get(den, {})
+    if not a.get(key) or not b.get(key):
+        return []
+    return [(x / a["steps"]) / (y / b["steps"]) for x, y in zip(a[key], b[key], strict=False) if x and y]
+
+
+def paired_summary(figures: dict[str, dict[str, Any]], num: str, den: str) -> dict[str, Any]:
+    """The paired ratios of wall and CPU time with their median and quartiles, and the ratio of the
+    medians, side by side."""
+    out: dict[str, Any] = {"ratio_of_medians": ratio(figures, num, den, "us_per_step")}
+    for key, label in (("seconds", "wall"), ("cpu_seconds", "cpu")):
+        r = paired_ratios(figures, num, den, key)
+        out[f"{label}_ratios"] = r
+        out[f"{label}_median"] = statistics.median(r) if r else None
+        out[f"{label}_quartiles"] = [float(q) for q in np.percentile(r, [25, 75])] if r else None
+    return out
+
+
 def evaluate(target: Target, figures: dict[str, dict[str, Any]],
              values: dict[str, float | None] | None = None) -> dict[str, Any]:
     """A target's ratio (or value, when it has no denominator) and verdict: met, MISSED or
     pending (a figure is missing)."""
-    value = (values or {}).get(target.num) if not target.den else ratio(figures, target.num, target.den,
-                                                                         target.field)
-    met = None
-    if value is not None:
-        met = value >= target.threshold if target.op == ">=" else value <= target.threshold
+    paired = paired_summary(figures, target.num, target.den) if target.paired else None
+    if paired is not None:
+        value = paired["wall_median"]
+    elif not target.den:
+        value = (values or {}).get(target.num)
+    else:
+        value = ratio(figures, target.num, target.den, target.field)
+    def meets(x: float) -> bool:
+        return x >= target.threshold if target.op == ">=" else x <= target.threshold
+
+    met = None if value is None else meets(value)
+    if paired is not None:
+        paired["rounds_meeting"] = sum(meets(x) for x in paired["wall_ratios"])
     verdict = "pending" if met is None else "met" if met else "MISSED"
     return {"key": target.key, "text": target.text, "ratio": value,
             "target": f"{target.op} {target.threshold:g}",
             "numerator": f"{target.num}.{target.field}" if target.den else target.num,
             "denominator": f"{target.den}.{target.field}" if target.den else None,
-            "met": met, "verdict": verdict}
+            "met": met, "verdict": verdict, **({"paired": paired} if paired is not None else {})}
 
 
 def machine_info() -> dict[str, Any]:
@@ -210,7 +246,9 @@ def markdown(results: dict[str, Any]) -> str:
         f"lockstep entries: of their own count, column `reps`).", "",
         f"Machine: {m['cpu_model']}, {m['cpus_usable']} usable CPUs, {m['platform']}; Python {m['python']}, "
         f"numpy {m['numpy']}, fmpy {m['fmpy']}, python-control {m['control']}; load average at start "
-        f"{', '.join(f'{x:.2f}' for x in m['load_average'] or [])}.", "",
+        f"{', '.join(f'{x:.2f}' for x in m['load_average'] or [])}"
+        + (f"; the in-process entries pinned to CPU {m['pinned_cpu']}." if m.get("pinned_cpu") is not None
+           else "."), "",
         "| entry | µs per step | steps/s | µs per step with setup | MB kept per run | reps | what runs | "
         "what is timed |",
         "| --- | ---: | ---: | ---: | ---: | ---: | --- | --- |",
@@ -224,7 +262,20 @@ def markdown(results: dict[str, Any]) -> str:
     lines += process_markdown(results.get("process", {}))
     lines += ["", "| target | ratio | wanted | verdict |", "| --- | ---: | ---: | --- |"]
     for t in results["targets"]:
-        lines.append(f"| {t['text']} | {_fmt(t['ratio'], '.2f')} | {t['target']} | {t['verdict']} |")
+        spec = ".3f" if t.get("paired") else ".2f"
+        lines.append(f"| {t['text']} | {_fmt(t['ratio'], spec)} | {t['target']} | {t['verdict']} |")
+    for t in results["targets"]:
+        p = t.get("paired")
+        if p and p["wall_ratios"]:
+            cpu = (f"; of CPU time: median {_fmt(p['cpu_median'], '.3f')}, quartiles "
+                   + "-".join(_fmt(q, ".3f") for q in p["cpu_quartiles"]) if p["cpu_ratios"] else "")
+            lines += ["", f"{t['key']}: {len(p['wall_ratios'])} rounds, each a paired ratio of the two "
+                      f"entries run one after the other (in both orders, alternately): median "
+                      f"{_fmt(p['wall_median'], '.3f')}, quartiles "
+                      + "-".join(_fmt(q, ".3f") for q in p["wall_quartiles"])
+                      + f", range {min(p['wall_ratios']):.3f}-{max(p['wall_ratios']):.3f}, "
+                      f"{p['rounds_meeting']} of them {t['target']}{cpu}; "
+                      f"the ratio of the two medians {_fmt(p['ratio_of_medians'], '.3f')}."]
     lines += ["", "Load caveat: the machine is shared; every ratio above is of figures measured side by side "
               "in this run (repetitions interleaved), absolute figures move with the load average."]
     lines += ["", "| trajectory check | max abs difference of the angles (rad) | tolerance | verdict |",
