@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -234,6 +235,27 @@ figures = false
     outcome = run_batch(load_study(study_file(tmp_path, text, "slow")), tmp_path, workers=0, progress=False)
     assert outcome.statuses == {"timeout": 2}
     assert rows(tmp_path, "slow")[0]["message"] == "no result within batch.timeout = 0.02 s"
+
+
+def test_a_timeout_beyond_the_platforms_timers_is_no_limit(monkeypatch: pytest.MonkeyPatch) -> None:
+    """batch.timeout = 1e300 is accepted (a finite number >= 0): it must mean no limit, not a timer
+    thread that dies of an OverflowError (threading.Timer cannot wait that long) and leaves the
+    run without its deadline and the log with a traceback."""
+    from heli3dof.studies.tasks import Deadline, RunTimeout
+
+    raised: list[BaseException | None] = []
+    monkeypatch.setattr(threading, "excepthook", lambda args: raised.append(args.exc_value))
+    for seconds in (1e300, threading.TIMEOUT_MAX * 2):
+        with Deadline(seconds) as d:
+            time.sleep(0.05)
+        assert not d.fired
+    time.sleep(0.05)
+    assert raised == []
+    with Deadline(0.01) as d:  # a time the timers can wait still fires
+        with pytest.raises(RunTimeout):
+            for _ in range(200):  # the exception comes between bytecodes
+                time.sleep(0.005)
+    assert d.fired
 
 
 def test_plant_swap_fmi2_fmi3_linear_and_an_independent_pythonfmu(tmp_path: Path) -> None:

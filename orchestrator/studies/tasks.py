@@ -57,7 +57,9 @@ class Deadline:
     (0: never), between Python bytecodes, in any thread (dask runs tasks in worker threads).
     `d.fired` tells afterwards whether the time ran out, also when the exception was caught
     on the way (by a plant FMU written in Python, which then reports an error). A hang inside
-    native code is the process backend's business (it kills the worker)."""
+    native code is the process backend's business (it kills the worker). A time beyond what the
+    platform's timers can wait (`threading.TIMEOUT_MAX`: about 49.7 days on Windows, 292 years on
+    Linux) is no limit, as 0 is."""
 
     def __init__(self, seconds: float) -> None:
         self.seconds = seconds
@@ -75,7 +77,7 @@ class Deadline:
                 ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(self._tid), exc)
 
     def __enter__(self) -> Deadline:
-        if self.seconds and self.seconds > 0:
+        if self.seconds and 0 < self.seconds <= threading.TIMEOUT_MAX:
             self._tid, self._active = threading.get_ident(), True
             self._timer = threading.Timer(self.seconds, self._fire)
             self._timer.daemon = True
