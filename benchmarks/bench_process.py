@@ -19,7 +19,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -120,7 +120,7 @@ def whole_process(work: Path, horizon: float, fmu: Path, controller: Any, parame
     script.write_text(PLAIN_SCRIPT)
     ctl, params = work / "controller.npz", work / "parameters.npz"
     dataclasses.replace(controller, onset=ONSET).save(str(ctl))
-    np.savez(params, **parameters)
+    np.savez(params, **cast("dict[str, Any]", parameters))  # (numpy's stub: allow_pickle)
     heli3dof = Path(sys.executable).with_name("heli3dof")
     commands = {"heli3dof_run": [str(heli3dof), "run", str(scenario), "--out", str(work / "ours")],
                 "plain_fmpy_script": [sys.executable, str(script), str(fmu), str(ctl), str(params),

@@ -265,7 +265,8 @@ class PlantConstants:
                    b_e=p["b_e"], b_p=p["b_p"], b_t=p["b_t"])
 
 
-def accelerations(c: PlantConstants, x: Sequence[float], u: Sequence[float]) -> tuple[float, float, float]:
+def accelerations(c: PlantConstants, x: Sequence[float] | np.ndarray,
+                  u: Sequence[float]) -> tuple[float, float, float]:
     """[eps'', rho'', lam''] (rad/s^2) of the nonlinear plant, as model.c computes them."""
     T_f = c.K_t * min(max(u[0], -c.V_max), c.V_max)
     T_b = c.K_t * min(max(u[1], -c.V_max), c.V_max)
@@ -276,7 +277,7 @@ def accelerations(c: PlantConstants, x: Sequence[float], u: Sequence[float]) -> 
     return dd_eps, dd_rho, dd_lam
 
 
-def rk4_step(c: PlantConstants, x: Sequence[float], u: Sequence[float], h: float) -> np.ndarray:
+def rk4_step(c: PlantConstants, x: Sequence[float] | np.ndarray, u: Sequence[float], h: float) -> np.ndarray:
     """One classic RK4 step of h (s) with inputs held, the FMU's own step (heli_rk4_step)."""
     def f(s: Sequence[float]) -> list[float]:
         return [s[3], s[4], s[5], *accelerations(c, s, u)]

@@ -198,7 +198,9 @@ def checks_summary(figures: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
     out = []
     for name, fig in figures.items():
         check = fig.get("check")
-        diff = None if not check else check.get("max_abs_diff_angles", check.get("final_abs_diff_angles"))
+        if not check:
+            continue
+        diff = check.get("max_abs_diff_angles", check.get("final_abs_diff_angles"))
         if diff is not None:
             out.append({"entry": name, "what": check.get("what"), "passed": check.get("passed"),
                         "max_abs_diff_angles": diff,

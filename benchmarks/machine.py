@@ -13,8 +13,9 @@ from typing import Any
 HERE = Path(__file__).resolve().parent
 
 
-def machine_info(**versions: str) -> dict[str, Any]:
-    """The machine record; `versions`: library name -> version, added as they are."""
+def machine_info(**versions: str | None) -> dict[str, Any]:
+    """The machine record; `versions`: library name -> version (or a setting, None: unset), added
+    as they are."""
     cpu = platform.processor()
     try:
         with open("/proc/cpuinfo") as f:
