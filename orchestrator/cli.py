@@ -71,15 +71,16 @@ def _run(args: argparse.Namespace) -> int:
                                         into=tmp)
     except OSError as exc:
         raise Heli3DoFError(f"cannot write the results into {args.out}: {exc}") from None
-    print(summary_text(scenario.name, metrics, wall))
+    print(summary_text(scenario.name, metrics, wall, disturbed=bool(scenario.disturbances)))
     for note in result.notes:
         print(f"  note: {note}")
     print(f"  files: {folder}{os.sep}")
     return 0 if result.status == "ok" else 1
 
 
-def summary_text(name: str, m: Metrics, wall: float) -> str:
-    """The few lines `heli3dof run` prints about a run."""
+def summary_text(name: str, m: Metrics, wall: float, disturbed: bool = True) -> str:
+    """The few lines `heli3dof run` prints about a run (`disturbed`: the scenario applies a
+    disturbance torque; without one the figures are of the whole run)."""
     def num(v: float | None, unit: str, fmt: str = ".4g") -> str:
         return "n/a" if v is None or not math.isfinite(v) else f"{v:{fmt}} {unit}"
 
@@ -87,8 +88,9 @@ def summary_text(name: str, m: Metrics, wall: float) -> str:
     if m.message:
         lines.append(f"  {m.message}")
     settle = "not settled" if m.settling_time is None else num(m.settling_time, "s")
+    onset = f"disturbance onset {m.onset:g} s" if disturbed else "no disturbance torque (figures from t = 0)"
     lines += [
-        f"  disturbance onset {m.onset:g} s; peak elevation deviation "
+        f"  {onset}; peak elevation deviation "
         f"{num(m.peak_elevation_deviation, 'rad')} at {num(m.peak_time, 's')} "
         f"(dip {num(m.elevation_dip, 'rad')})",
         f"  settling time {settle} (band {num(m.settling_band, 'rad', '.3g')})",

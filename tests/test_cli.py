@@ -67,6 +67,19 @@ def test_run_writes_every_file(short_run: tuple[Path, str]):
         assert (folder / name).stat().st_size > 0, name
     assert not list(folder.glob(".*")), "temporary files left behind"
     assert "short: ok" in printed and "final w_d estimate" in printed and str(folder) in printed
+    assert "disturbance onset 0.5 s" in printed
+
+
+def test_summary_of_a_run_without_disturbance_says_so(tmp_path: Path, capsys: pytest.CaptureFixture[str]):
+    """A run without a disturbance torque has its figures from t = 0 (metrics: onset 0): the
+    summary says so rather than "disturbance onset 0 s"."""
+    scenario = tmp_path / "calm.toml"
+    text = SHORT[:SHORT.index("[[disturbance]]")] + SHORT[SHORT.index("[output]"):]
+    scenario.write_text(text.replace('formats = ["csv", "mat", "json", "png", "svg"]', 'formats = ["csv"]'))
+    assert main(["run", str(scenario), "--out", str(tmp_path / "results")]) == 0
+    printed = capsys.readouterr().out
+    assert "no disturbance torque (figures from t = 0); peak elevation deviation" in printed
+    assert "disturbance onset" not in printed
 
 
 def test_csv_reads_back_with_fmpy(short_run: tuple[Path, str]):
