@@ -169,6 +169,27 @@ void heli_derivatives(const HeliParams *p, const int contact[HELI_NAXES], const 
     }
 }
 
+/* The Jacobian's (eps, rho) block is a quadratic eigenvalue problem (lambda^2 + lambda C + K) v = 0
+ * (rates C, stiffness K, bounded entrywise over all angles), so |lambda| <= |C| + sqrt(|K|) in
+ * the max-row-sum norm; travel (0, -b_t/J_e) and the lag (-1/tau_m) are triangular blocks. */
+double heli_fastest_rate(const HeliParams *p, const double x[HELI_NX], const double u[HELI_NU]) {
+    const double J_e = heli_elevation_inertia(p), J_p = heli_pitch_inertia(p);
+    const double T_f = fabs(p->K_t * heli_saturate(u[0], p->V_max));
+    const double T_b = fabs(p->K_t * heli_saturate(u[1], p->V_max));
+    const double thrust = p->tau_m > 0.0 ? fmax(fabs(x[6]), T_f) + fmax(fabs(x[7]), T_b) : T_f + T_b;
+    const double p6 = fabs((p->M_f - p->M_b) * p->L_a * p->L_h) / J_p;
+    /* d eps''/d(eps, rho, eps'), d rho''/d(eps, rho, eps', rho') */
+    const double e_eps = p->g * fabs((p->M_f + p->M_b) * p->L_a - p->M_w * p->L_w) / J_e;
+    const double e_rho = p->L_a * thrust / J_e, c_e = p->b_e / J_e;
+    const double r_eps = p6 * e_eps, r_rho = p->g * fabs(p->M_f - p->M_b) * p->L_h / J_p + p6 * e_rho;
+    const double c = fmax(c_e, p6 * c_e + p->b_p / J_p), k = fmax(e_eps + e_rho, r_eps + r_rho);
+    double rate = fmax(c + sqrt(k), p->b_t / J_e);
+    if (p->tau_m > 0.0) rate = fmax(rate, 1.0 / p->tau_m);
+    /* the torques go with cos and sin of the angles: an angle turning at w rad/s makes them
+     * signals of frequency w, which a substep must resolve as well */
+    return fmax(rate, fmax(fabs(x[3]), fabs(x[4])));
+}
+
 void heli_rk4_step(const HeliParams *p, const int contact[HELI_NAXES], double x[HELI_NX],
                    const double u[HELI_NU], double h) {
     double k1[HELI_NX], k2[HELI_NX], k3[HELI_NX], k4[HELI_NX], xt[HELI_NX];

@@ -87,6 +87,18 @@ void heli_thrusts(const HeliParams *p, const double x[HELI_NX], const double u[H
 void heli_derivatives(const HeliParams *p, const int contact[HELI_NAXES], const double x[HELI_NX],
                       const double u[HELI_NU], double dx[HELI_NX]);
 
+/* An upper bound (1/s) of |lambda| over the eigenvalues of the nonlinear model's Jacobian at
+ * every state a step from x with inputs u can reach (angles anywhere, the thrust states between
+ * x's and K_t times the clamped voltage): the damping rates b/J, the gravity and thrust
+ * stiffness of elevation and pitch with their coupling p6, and 1/tau_m; and the rates of
+ * elevation and pitch at x, the frequencies of the torques' cos and sin terms
+ * (docs/plant-model.md, "Integration in Co-Simulation"). */
+double heli_fastest_rate(const HeliParams *p, const double x[HELI_NX], const double u[HELI_NU]);
+
+/* RK4 is stable for every eigenvalue in the left half plane with |h lambda| <= 2.5 (its
+ * stability region holds that half disc); substeps keep h * heli_fastest_rate at most this. */
+#define HELI_RK4_STABLE 2.0
+
 /* One classic Runge-Kutta (RK4) step of size h, inputs held, contact states held. */
 void heli_rk4_step(const HeliParams *p, const int contact[HELI_NAXES], double x[HELI_NX],
                    const double u[HELI_NU], double h);

@@ -645,18 +645,32 @@ PlantStatus plant_do_step(Plant *plant, const char *function, double t, double h
             next[i] = sum;
         }
     } else {
-        /* the fewest equal substeps no longer than step_size, at most PLANT_MAX_SUBSTEPS */
-        const double ratio = h / s->step_size;
+        /* the fewest equal substeps no longer than step_size and than RK4's stability limit for
+         * the plant's fastest rate (stiff damping or motor lag), at most PLANT_MAX_SUBSTEPS */
+        const double rate = heli_fastest_rate(&s->p, s->x, s->u);
+        const int stiff = rate * s->step_size > HELI_RK4_STABLE;
+        const double longest = stiff ? HELI_RK4_STABLE / rate : s->step_size;
+        const double ratio = h / longest;
         const double steps = ceil(ratio - 1e-9 * ratio);
         long n;
         double dt, smallest, largest, done;
         if (!(steps <= (double)PLANT_MAX_SUBSTEPS)) {
             heli_variable_range(vr_step_size, &smallest, &largest);
-            plant_log(plant, PLANT_DISCARD, "logStatusWarning",
-                      "%s: communicationStepSize = %.17g s would need %.6g RK4 substeps of at most step_size = "
-                      "%g s, more than the limit of %d per step: set a larger step_size (parameter, at most %g s), "
-                      "or take communication steps of at most %.17g s. The step was not taken.",
-                      function, h, steps, s->step_size, PLANT_MAX_SUBSTEPS, largest, s->step_size * PLANT_MAX_SUBSTEPS);
+            if (stiff) {
+                plant_log(plant, PLANT_DISCARD, "logStatusWarning",
+                          "%s: communicationStepSize = %.17g s would need %.6g RK4 substeps of at most %g s, more "
+                          "than the limit of %d per step: the plant is stiff or fast here (fastest rate %g 1/s, from "
+                          "the damping b/J, 1/tau_m, gravity, thrust and the angles' rates) and RK4 is stable only "
+                          "with substeps up to %g / rate, below step_size = %g s. Take communication steps of at "
+                          "most %.17g s. The step was not taken.", function, h, steps, longest, PLANT_MAX_SUBSTEPS, rate, HELI_RK4_STABLE,
+                          s->step_size, longest * PLANT_MAX_SUBSTEPS);
+            } else {
+                plant_log(plant, PLANT_DISCARD, "logStatusWarning",
+                          "%s: communicationStepSize = %.17g s would need %.6g RK4 substeps of at most step_size = "
+                          "%g s, more than the limit of %d per step: set a larger step_size (parameter, at most %g "
+                          "s), or take communication steps of at most %.17g s. The step was not taken.", function,
+                          h, steps, s->step_size, PLANT_MAX_SUBSTEPS, largest, s->step_size * PLANT_MAX_SUBSTEPS);
+            }
             return PLANT_DISCARD;
         }
         n = steps < 1.0 ? 1 : (long)steps;

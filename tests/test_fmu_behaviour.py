@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import struct
 
 import numpy as np
 import pytest
@@ -104,10 +105,20 @@ def test_model_exchange_instance_refuses_do_step(open_plant) -> None:
 
 def test_divergence_is_an_error_with_the_time(open_plant, version: int) -> None:
     h = open_plant(version)
-    # the largest friction allowed makes the elevation rate stiff: RK4 at 1 ms is unstable for it
-    # (h b_e / J_e ~ 10 > 2.8) and the state grows past the double range within one 0.1 s step
-    # (the stops out of reach: on a stop the elevation would rest instead)
-    h.initialize({"b_e": 1e4, "V_f": 10.0, "V_b": 10.0, **NO_STOPS})
+    # Parameters in range no longer diverge (stiff ones shorten the substeps to RK4's stability
+    # limit, test_fmu_stops.py), so a restored state does: a travel rate of 1e308 rad/s, finite,
+    # whose RK4 sum overflows. It goes in as serialised bytes, patched where x[5] (before x0[5],
+    # plant.h) holds the distinctive lambda_dot0.
+    h.initialize({"lambda_dot0": 987.654321})
+    get_state = h.fmu.getFMUstate if version == 2 else h.fmu.getFMUState
+    set_state = h.fmu.setFMUstate if version == 2 else h.fmu.setFMUState
+    serialize = h.fmu.serializeFMUstate if version == 2 else h.fmu.serializeFMUState
+    deserialize = h.fmu.deSerializeFMUstate if version == 2 else h.fmu.deserializeFMUState
+    blob = bytes(serialize(get_state()))
+    rate = struct.pack("<d", 987.654321)
+    assert blob.count(rate) == 2, "x[5] and x0[5] hold lambda_dot0"
+    set_state(deserialize(blob.replace(rate, struct.pack("<d", 1e308), 1)))
+    assert h.get(["travel_rate"])[0] == 1e308
     status = OK
     t = 0.0
     while status == OK and t < 10:

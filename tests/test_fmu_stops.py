@@ -388,3 +388,38 @@ def test_fmi3_cs_early_return_at_each_event(fmus: dict[int, str]) -> None:
     assert len(returns) == len(ref_events)
     assert np.abs(np.array(returns) - [e.time for e in ref_events]).max() < 1e-8
     assert angle == P["eps_min"]
+
+
+#: Seed 4242 case 3318 of tests/test_fmu_fuzz.py: a stiff elevation (b_e / J_e = 1842 1/s with
+#: step_size = 6.4 ms, RK4's stability limit being 2.8 / 1842 = 1.5 ms) and a fast motor lag
+#: (1 / tau_m = 77,000 1/s), then a pitch torque at its range's end. Before the substeps were held
+#: to RK4's stability limit, the elevation rate turned negative in the first step (-0.43 rad/s
+#: against +0.0019) and the second step ended at elevation 1.6e12 rad, pitch -6e10 rad.
+STIFF_CASE = {"M_f": 0.18081749611373127, "tau_m": 1.2916562126304038e-05, "b_e": 1469.8625904610615,
+              "step_size": 0.0063951401758777495}
+STIFF_STEPS = [(0.0051107267773013556, {}),
+               (0.047171774497003521, {"w_d": 0.48359145396509351, "w_p": 10000.0})]
+
+
+def test_stiff_parameters_keep_rk4_stable_and_the_angles_within_the_stops(open_plant, version: int) -> None:
+    """The fuzz case above: the first step (no inputs, both axes free) against DOP853 at rtol
+    1e-12; after the second the pitch rests on its upper stop (w_p pushes it up) and the
+    elevation stays within its stops with its rate near b_e's terminal rate."""
+    p = {**P, **STIFF_CASE}
+    h = open_plant(version)
+    h.initialize(STIFF_CASE)
+    names = ["elevation", "pitch", "travel", "elevation_rate", "pitch_rate", "travel_rate"]
+    (first, _), (second, inputs) = STIFF_STEPS
+    x, contact, _ = integrate(p, initial_state(p, np.zeros(5)), (FREE, FREE), np.zeros(5), 0.0, first)
+    h.do_step(0.0, first)
+    np.testing.assert_allclose(h.get(names), x[:6], rtol=0.0, atol=2e-5)
+    assert contact == (FREE, FREE)
+    h.set(inputs)
+    h.do_step(first, second)
+    eps, rho, _lam, eps_dot, rho_dot, _lam_dot = h.get(names)
+    assert rho == P["rho_max"] and rho_dot == 0.0, (rho, rho_dot)
+    assert P["eps_min"] <= eps <= P["eps_max"], eps
+    # the terminal rate: the net torque of gravity and w_d over the damping b_e (J_e eps'' ~ 0)
+    gravity = P["g"] * ((p["M_f"] + p["M_b"]) * p["L_a"] - p["M_w"] * p["L_w"])
+    terminal = (-gravity * np.cos(eps) - inputs["w_d"]) / p["b_e"]
+    assert eps_dot == pytest.approx(terminal, rel=0.05), (eps_dot, terminal)

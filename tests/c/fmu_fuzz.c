@@ -21,7 +21,9 @@
  *     divergence only the mode, which becomes Error, and the linear model's cached Phi, Gam);
  *   - an OK getter returned finite values; an OK initialisation has J_e, J_p > 0;
  *   - an OK doStep moved the time to exactly t + h, past the old time, left a finite state, and
- *     did not freeze it (unchanged bits although h times the derivative is not negligible);
+ *     did not freeze it (unchanged bits although h times the derivative is not negligible), and,
+ *     when it started with the nonlinear model's angles within their stops, ended so too (a free
+ *     angle within the stops that exist, a resting one on its stop, to STOP_BAND);
  *   - a snapshot pointer this instance did not hand out is refused; a corrupted field outside its
  *     range is refused on deserialisation;
  *   - no call takes more than 10 s (FMU_FUZZ_HANG_SECONDS under the memory checkers).
@@ -275,10 +277,35 @@ static int derivative(Case *k, double dx[HELI_NX]) {
     return 1;
 }
 
+/* How far (rad) an angle may lie from the band of its stops, or a resting one from its stop: an
+ * axis resting on a stop creeps off it by up to about 1e-5 rad in long steps whose RK4 stages
+ * see the free acceleration turn (the contact state holds over a substep, docs/plant-model.md),
+ * far below a non-physical state such as the -6e10 rad of seed 4242 case 3318. */
+#define STOP_BAND 1e-4
+
+/* Whether the nonlinear model's angles keep to their stops in s: a free angle within the band
+ * [lower, upper] of the stops that exist (within +-HELI_NO_STOP), an angle resting on a stop
+ * within STOP_BAND of it. Else 0, with the axis in *axis. */
+static int within_stops(const PlantState *s, int *axis) {
+    const double lower[HELI_NAXES] = {s->p.eps_min, s->p.rho_min}, upper[HELI_NAXES] = {s->p.eps_max, s->p.rho_max};
+    if (s->p.model != HELI_NONLINEAR) return 1;
+    for (int a = 0; a < HELI_NAXES; a++) {
+        const double angle = s->x[a];
+        const int below_lower = lower[a] > -HELI_NO_STOP && angle < lower[a] - STOP_BAND;
+        const int above_upper = upper[a] < HELI_NO_STOP && angle > upper[a] + STOP_BAND;
+        const int off_its_stop = s->contact[a] != HELI_FREE &&
+                                 fabs(angle - (s->contact[a] == HELI_ON_LOWER ? lower[a] : upper[a])) > STOP_BAND;
+        *axis = a;
+        if (below_lower || above_upper || off_its_stop) return 0;
+    }
+    return 1;
+}
+
 static void op_step(Case *k, Rng *r) {
     PlantState before = look(k), after;
     double dx[HELI_NX], t, h, started;
-    int status, known;
+    int status, known, axis;
+    const int kept_to_stops = within_stops(&before, &axis);
     known = before.mode == MODE_STEP && derivative(k, dx);
     switch (below(r, 5)) {
         case 0: h = any_double(r); break;
@@ -310,6 +337,13 @@ static void op_step(Case *k, Rng *r) {
         fail("an OK step did not move the time to t + h", NULL);
     }
     check_finite("the state after an OK step", after.x, HELI_NX);
+    if (kept_to_stops && !within_stops(&after, &axis)) { /* a step from angles within the stops keeps them */
+        const double lower = axis ? after.p.rho_min : after.p.eps_min, upper = axis ? after.p.rho_max : after.p.eps_max;
+        char detail[300];
+        snprintf(detail, sizeof(detail), "%s = %.17g, contact %d, stops [%.17g, %.17g] after t = %.17g, h = %.17g",
+                 axis ? "pitch" : "elevation", after.x[axis], after.contact[axis], lower, upper, t, h);
+        fail("an OK step left the stops", detail);
+    }
     if (known && memcmp(after.x, before.x, sizeof(after.x)) == 0) {
         for (int i = 0; i < HELI_NX; i++) {
             /* an angle resting on a stop is held there whatever its rate variable says (the
