@@ -96,8 +96,10 @@ void heli_derivatives(const HeliParams *p, const int contact[HELI_NAXES], const 
 double heli_fastest_rate(const HeliParams *p, const double x[HELI_NX], const double u[HELI_NU]);
 
 /* RK4 is stable for every eigenvalue in the left half plane with |h lambda| <= 2.5 (its
- * stability region holds that half disc); substeps keep h * heli_fastest_rate at most this. */
-#define HELI_RK4_STABLE 2.0
+ * stability region holds that half disc), and accurate within it up to |h lambda| = 1 (at
+ * h lambda = -1 it gives 0.375 for exp(-1) = 0.368, at -2 already 0.333 for 0.135): substeps
+ * keep h * heli_fastest_rate at most this. */
+#define HELI_RK4_STABLE 1.0
 
 /* One classic Runge-Kutta (RK4) step of size h, inputs held, contact states held. */
 void heli_rk4_step(const HeliParams *p, const int contact[HELI_NAXES], double x[HELI_NX],

@@ -660,8 +660,8 @@ PlantStatus plant_do_step(Plant *plant, const char *function, double t, double h
                 plant_log(plant, PLANT_DISCARD, "logStatusWarning",
                           "%s: communicationStepSize = %.17g s would need %.6g RK4 substeps of at most %g s, more "
                           "than the limit of %d per step: the plant is stiff or fast here (fastest rate %g 1/s, from "
-                          "the damping b/J, 1/tau_m, gravity, thrust and the angles' rates) and RK4 is stable only "
-                          "with substeps up to %g / rate, below step_size = %g s. Take communication steps of at "
+                          "the damping b/J, 1/tau_m, gravity, thrust and the angles' rates) and RK4 is stable and "
+                          "accurate only with substeps up to %g / rate, below step_size = %g s. Take communication steps of at "
                           "most %.17g s. The step was not taken.", function, h, steps, longest, PLANT_MAX_SUBSTEPS, rate, HELI_RK4_STABLE,
                           s->step_size, longest * PLANT_MAX_SUBSTEPS);
             } else {

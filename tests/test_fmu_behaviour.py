@@ -133,6 +133,26 @@ def test_divergence_is_an_error_with_the_time(open_plant, version: int) -> None:
     assert h.status_of(lambda: h.do_step(h.get(["time"])[0], 0.1)) == ERROR  # stays in error
 
 
+def test_the_fastest_motor_lag_follows_the_voltage(open_plant, version: int) -> None:
+    """tau_m = 1e-6 s (its range's end) with step_size 1 ms: 1/tau_m times the substep is 1000,
+    where RK4 diverged in one step; the substeps at RK4's stability limit follow the exact lag
+    K_t V (1 - exp(-t / tau_m)) instead. A step that would need more than 1e6 of them is refused
+    with Discard, naming the rate and the longest step that is taken."""
+    h = open_plant(version)
+    h.initialize({"tau_m": 1e-6})
+    h.set({"V_f": 5.0})
+    k_t = h.get(["K_t"])[0]
+    t = 0.0
+    for step in (1e-6, 2e-6, 1e-3):
+        h.do_step(t, step)
+        t += step
+        exact = k_t * 5.0 * -math.expm1(-t / 1e-6)
+        assert h.get(["thrust_f"])[0] == pytest.approx(exact, rel=0.02, abs=1e-12), t
+    assert h.status_of(lambda: h.do_step(t, 3.0)) == DISCARD
+    assert any("fastest rate 1e+06 1/s" in m and "at most 1 s" in m for m in h.errors()), h.errors()
+    assert h.get(["time"])[0] == t
+
+
 def test_instances_are_independent(open_plant, version: int) -> None:
     """Two instances interleaved give bitwise the results of one instance alone."""
     alone = open_plant(version, name="alone")
