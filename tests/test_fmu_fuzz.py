@@ -3,7 +3,8 @@ the whole double range, corrupted snapshots and pointers the instance never hand
 FMUs (FMI 2 and FMI 3, Co-Simulation and Model Exchange).
 
 The driver checks every call itself (see its header: statuses, messages, an unchanged instance
-after a refusal, finite values with OK, time that moves, no frozen state, no call over 10 s).
+after a refusal, finite values with OK, time that moves, no frozen state, angles that keep to
+the mechanical stops, no call over 10 s).
 Here it runs in batches of cases, each batch a subprocess with a timeout, so a crash (a signal)
 or a hang (the timeout) fails the test too, with the command that repeats the batch; one case
 repeats alone with `<first case> 1`. CI runs a fixed seed; a larger run by hand:
