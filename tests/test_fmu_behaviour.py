@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import struct
 
 import numpy as np
 import pytest
@@ -104,10 +105,20 @@ def test_model_exchange_instance_refuses_do_step(open_plant) -> None:
 
 def test_divergence_is_an_error_with_the_time(open_plant, version: int) -> None:
     h = open_plant(version)
-    # the largest friction allowed makes the elevation rate stiff: RK4 at 1 ms is unstable for it
-    # (h b_e / J_e ~ 10 > 2.8) and the state grows past the double range within one 0.1 s step
-    # (the stops out of reach: on a stop the elevation would rest instead)
-    h.initialize({"b_e": 1e4, "V_f": 10.0, "V_b": 10.0, **NO_STOPS})
+    # Parameters in range no longer diverge (stiff ones shorten the substeps to RK4's stability
+    # limit, test_fmu_stops.py), so a restored state does: a travel rate of 1e308 rad/s, finite,
+    # whose RK4 sum overflows. It goes in as serialised bytes, patched where x[5] (before x0[5],
+    # plant.h) holds the distinctive lambda_dot0.
+    h.initialize({"lambda_dot0": 987.654321})
+    get_state = h.fmu.getFMUstate if version == 2 else h.fmu.getFMUState
+    set_state = h.fmu.setFMUstate if version == 2 else h.fmu.setFMUState
+    serialize = h.fmu.serializeFMUstate if version == 2 else h.fmu.serializeFMUState
+    deserialize = h.fmu.deSerializeFMUstate if version == 2 else h.fmu.deserializeFMUState
+    blob = bytes(serialize(get_state()))
+    rate = struct.pack("<d", 987.654321)
+    assert blob.count(rate) == 2, "x[5] and x0[5] hold lambda_dot0"
+    set_state(deserialize(blob.replace(rate, struct.pack("<d", 1e308), 1)))
+    assert h.get(["travel_rate"])[0] == 1e308
     status = OK
     t = 0.0
     while status == OK and t < 10:
@@ -120,6 +131,26 @@ def test_divergence_is_an_error_with_the_time(open_plant, version: int) -> None:
     assert h.get(STATES) == before and all(map(math.isfinite, before))
     assert h.get(["time"])[0] == pytest.approx(t - 0.1)
     assert h.status_of(lambda: h.do_step(h.get(["time"])[0], 0.1)) == ERROR  # stays in error
+
+
+def test_the_fastest_motor_lag_follows_the_voltage(open_plant, version: int) -> None:
+    """tau_m = 1e-6 s (its range's end) with step_size 1 ms: 1/tau_m times the substep is 1000,
+    where RK4 diverged in one step; the substeps at RK4's stability limit follow the exact lag
+    K_t V (1 - exp(-t / tau_m)) instead. A step that would need more than 1e6 of them is refused
+    with Discard, naming the rate and the longest step that is taken."""
+    h = open_plant(version)
+    h.initialize({"tau_m": 1e-6})
+    h.set({"V_f": 5.0})
+    k_t = h.get(["K_t"])[0]
+    t = 0.0
+    for step in (1e-6, 2e-6, 1e-3):
+        h.do_step(t, step)
+        t += step
+        exact = k_t * 5.0 * -math.expm1(-t / 1e-6)
+        assert h.get(["thrust_f"])[0] == pytest.approx(exact, rel=0.02, abs=1e-12), t
+    assert h.status_of(lambda: h.do_step(t, 3.0)) == DISCARD
+    assert any("fastest rate 1e+06 1/s" in m and "at most 1 s" in m for m in h.errors()), h.errors()
+    assert h.get(["time"])[0] == t
 
 
 def test_instances_are_independent(open_plant, version: int) -> None:
