@@ -6,8 +6,8 @@ what it wants, so that a run's memory does not grow with its length:
 - `heli3dof.sim.recorder.MemoryRecorder`: every n-th sample in memory (the Result's `data`);
 - `SummaryRecorder`: nothing (batch runs that keep only their metrics);
 - `FileRecorder`: every n-th sample and the last, the selected signals, streamed into the files
-  of a folder it is given: `signals.csv` (as `results_io.write_csv` writes it), `signals.mat`
-  (as `results_io.write_mat`: assembled at the end from one raw column file per signal) and
+  of a folder it is given: `signals.csv` (as `output.results.write_csv` writes it), `signals.mat`
+  (as `output.results.write_mat`: assembled at the end from one raw column file per signal) and
   `signals.parquet` (one row group per chunk, pyarrow), or another stem than `signals`;
   optionally also kept in memory (for figures). Each file is written under a temporary name
   and renamed when the run has ended (removed if it fails).
@@ -30,6 +30,7 @@ from ..atomic import temporary_file
 from ..errors import Heli3DoFError
 from ..sim.loop import COLUMN, SIGNALS, Result
 from ..sim.recorder import MemoryRecorder
+from .numbers import csv_rows
 
 STREAM_FORMATS = ("csv", "mat", "parquet")
 
@@ -123,7 +124,7 @@ class FileRecorder:
         self.count += len(data)
         self.t_end = float(data[-1, 0])
         if self._csv is not None:
-            self._csv.write("".join(",".join(map(repr, row)) + "\n" for row in data.tolist()))
+            self._csv.write(csv_rows(data))
         for j, f in enumerate(self._raw):
             f.write(np.ascontiguousarray(data[:, j]).tobytes())
         if self._parquet is not None:

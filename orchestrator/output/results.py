@@ -2,8 +2,8 @@
 the file is written under a temporary name in the same folder, then renamed (`os.replace`).
 
 - CSV: the conventions of `fmpy.util.write_csv` / `read_csv`: a header of quoted signal names,
-  `time` first, then one row per sample, values as Python's shortest round-trip repr (read back
-  bit for bit). No units (fmpy's reader has none;
+  `time` first, then one row per sample, each value the shortest decimal that reads back as the
+  same double (`heli3dof.output.numbers`: the digits of Python's repr). No units (fmpy's reader has none;
   they are in the MAT and JSON files).
 - MAT (`scipy.io.savemat`, MATLAB 5 format): one column vector per signal, named as the signal,
   plus a struct `units` (signal -> unit string) and a struct `info` (status, message, t_end).
@@ -23,6 +23,10 @@ import numpy as np
 from heli3dof.atomic import atomic_file
 
 from ..sim.loop import COLUMN, Result
+from .numbers import csv_rows
+
+#: rows formatted at a time (a few MB of text)
+CSV_CHUNK = 16384
 
 if TYPE_CHECKING:
     from ..config.scenario import Scenario
@@ -43,8 +47,8 @@ def write_csv(path: Path, result: Result, signals: Sequence[str] | None = None) 
     data = result.data[:, [COLUMN[n] for n in names]]
     with atomic_file(path) as f:
         f.write(",".join(f'"{n}"' for n in names) + "\n")
-        for row in data.tolist():
-            f.write(",".join(map(repr, row)) + "\n")
+        for start in range(0, len(data), CSV_CHUNK):
+            f.write(csv_rows(data[start:start + CSV_CHUNK]))
     return Path(path)
 
 
