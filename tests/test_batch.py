@@ -21,6 +21,7 @@ from heli3dof.config.study_schema import load_study
 from heli3dof.errors import FMUError, Heli3DoFError
 from heli3dof.experiment.run import run_scenario
 from heli3dof.fmu.third_party import PYTHON_PLANT_VARIABLES
+from heli3dof.output.numbers import number
 from heli3dof.paths import ROOT, SCENARIOS
 from heli3dof.sim.metrics import compute_metrics
 from heli3dof.studies.batch import run_batch
@@ -335,8 +336,9 @@ def test_summary_parquet_traces_and_figures(fifty: tuple[Path, bytes], tmp_path:
     csv_rows = rows(tmp_path, "fifty")
     assert len(table) == 50 and out.runs == 50
     for a, b in zip(table, csv_rows, strict=True):
-        assert a["run_id"] == b["run_id"] and repr(a["elevation_dip"]) == b["elevation_dip"]
-        assert repr(a["draw.mass"]) == b["draw.mass"] and a["seed"] == int(b["seed"])
+        assert a["run_id"] == b["run_id"] and float(b["elevation_dip"]) == a["elevation_dip"]
+        assert float(b["draw.mass"]) == a["draw.mass"] and a["seed"] == int(b["seed"])
+        assert b["draw.mass"] == number(a["draw.mass"])  # the signal CSVs' notation
 
 
 def test_sweep_figure_over_a_numeric_key(tmp_path: Path) -> None:

@@ -32,6 +32,7 @@ import numpy as np
 
 from ..atomic import atomic_file, atomic_write
 from ..config.study import METRICS, Study
+from ..output.numbers import number
 
 if TYPE_CHECKING:
     from .store import ResultStore
@@ -126,7 +127,7 @@ def _text(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, float):
-        return repr(v) if math.isfinite(v) else ""
+        return number(v) if math.isfinite(v) else ""
     return str(v)
 
 
