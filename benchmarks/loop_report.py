@@ -57,8 +57,8 @@ def kept_mb(result: Any) -> float | None:
 
 @dataclass(frozen=True)
 class Target:
-    """ratio = figures[num][field] / figures[den][field], compared with `threshold`; or, `paired`,
-    the median over the repetitions of num's per-step time over den's of the same round (`paired`)."""
+    """ratio = figures[num][field] / figures[den][field], compared with `threshold`; or, when
+    `paired`, the median over the rounds of num's time per step over den's in the same round."""
 
     key: str
     text: str
@@ -173,6 +173,7 @@ def evaluate(target: Target, figures: dict[str, dict[str, Any]],
         value = (values or {}).get(target.num)
     else:
         value = ratio(figures, target.num, target.den, target.field)
+
     def meets(x: float) -> bool:
         return x >= target.threshold if target.op == ">=" else x <= target.threshold
 
