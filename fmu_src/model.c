@@ -172,11 +172,8 @@ void heli_derivatives(const HeliParams *p, const int contact[HELI_NAXES], const 
 /* The Jacobian's (eps, rho) block is a quadratic eigenvalue problem (lambda^2 + lambda C + K) v = 0
  * (rates C, stiffness K, bounded entrywise over all angles), so |lambda| <= |C| + sqrt(|K|) in
  * the max-row-sum norm; travel (0, -b_t/J_e) and the lag (-1/tau_m) are triangular blocks. */
-double heli_fastest_rate(const HeliParams *p, const double x[HELI_NX], const double u[HELI_NU]) {
+double heli_fastest_rate_for(const HeliParams *p, double thrust, double angle_rate) {
     const double J_e = heli_elevation_inertia(p), J_p = heli_pitch_inertia(p);
-    const double T_f = fabs(p->K_t * heli_saturate(u[0], p->V_max));
-    const double T_b = fabs(p->K_t * heli_saturate(u[1], p->V_max));
-    const double thrust = p->tau_m > 0.0 ? fmax(fabs(x[6]), T_f) + fmax(fabs(x[7]), T_b) : T_f + T_b;
     const double p6 = fabs((p->M_f - p->M_b) * p->L_a * p->L_h) / J_p;
     /* d eps''/d(eps, rho, eps'), d rho''/d(eps, rho, eps', rho') */
     const double e_eps = p->g * fabs((p->M_f + p->M_b) * p->L_a - p->M_w * p->L_w) / J_e;
@@ -187,7 +184,14 @@ double heli_fastest_rate(const HeliParams *p, const double x[HELI_NX], const dou
     if (p->tau_m > 0.0) rate = fmax(rate, 1.0 / p->tau_m);
     /* the torques go with cos and sin of the angles: an angle turning at w rad/s makes them
      * signals of frequency w, which a substep must resolve as well */
-    return fmax(rate, fmax(fabs(x[3]), fabs(x[4])));
+    return fmax(rate, angle_rate);
+}
+
+double heli_fastest_rate(const HeliParams *p, const double x[HELI_NX], const double u[HELI_NU]) {
+    const double T_f = fabs(p->K_t * heli_saturate(u[0], p->V_max));
+    const double T_b = fabs(p->K_t * heli_saturate(u[1], p->V_max));
+    const double thrust = p->tau_m > 0.0 ? fmax(fabs(x[6]), T_f) + fmax(fabs(x[7]), T_b) : T_f + T_b;
+    return heli_fastest_rate_for(p, thrust, fmax(fabs(x[3]), fabs(x[4])));
 }
 
 void heli_rk4_step(const HeliParams *p, const int contact[HELI_NAXES], double x[HELI_NX],

@@ -95,6 +95,12 @@ void heli_derivatives(const HeliParams *p, const int contact[HELI_NAXES], const 
  * (docs/plant-model.md, "Integration in Co-Simulation"). */
 double heli_fastest_rate(const HeliParams *p, const double x[HELI_NX], const double u[HELI_NU]);
 
+/* heli_fastest_rate for a total thrust (N: of both rotors, at most 2 |K_t V_max|) and the larger
+ * of the elevation and pitch rates (rad/s, >= 0); it never decreases as either grows (every
+ * operation on them is monotone, rounding included), so its value at the largest thrust and no
+ * rate bounds the rate of every state whose lag states are within |K_t V_max|. */
+double heli_fastest_rate_for(const HeliParams *p, double thrust, double angle_rate);
+
 /* RK4 is stable for every eigenvalue in the left half plane with |h lambda| <= 2.5 (its
  * stability region holds that half disc), and accurate within it up to |h lambda| = 1 (at
  * h lambda = -1 it gives 0.375 for exp(-1) = 0.368, at -2 already 0.333 for 0.135): substeps

@@ -125,6 +125,7 @@ static int apply_stops(Plant *plant, double t, int contact[HELI_NAXES], double x
 
 static PlantStatus check_state(Plant *plant, const char *where, const PlantState *s);
 static PlantStatus check_relations(Plant *plant, const char *where, const PlantState *s);
+static void refresh_derived(PlantState *s);
 
 Plant *plant_new(const char *instance_name, PlantInterface interface, PlantLogFunction *log,
                  void *environment, int debug_logging) {
@@ -181,8 +182,7 @@ PlantStatus plant_exit_initialization(Plant *plant) {
     }
     apply_initial_state(s);
     apply_stops(plant, s->time, s->contact, s->x, 0.0);  /* an axis starting on a stop rests there if pushed in */
-    heli_linear_system(&s->p, s->F, s->G);
-    s->cached_h = 0.0;
+    refresh_derived(s);
     s->mode = plant->interface == PLANT_CO_SIMULATION ? MODE_STEP : MODE_EVENT;
     return PLANT_OK;
 }
@@ -410,10 +410,13 @@ static PlantStatus check_state(Plant *plant, const char *where, const PlantState
     return PLANT_OK;
 }
 
-/* The linear model's matrices from the (validated) parameters; the step cache emptied. */
+/* The linear model's matrices and the bound of the fastest rate from the (validated)
+ * parameters; the step cache emptied. */
 static void refresh_derived(PlantState *s) {
+    const double thrust = fabs(s->p.K_t * s->p.V_max);
     heli_linear_system(&s->p, s->F, s->G);
     s->cached_h = 0.0;
+    s->rate_bound = heli_fastest_rate_for(&s->p, thrust + thrust, 0.0);
 }
 
 /* Discard for Model Exchange (the importer may retry with a smaller step), else Error. */
@@ -647,8 +650,15 @@ PlantStatus plant_do_step(Plant *plant, const char *function, double t, double h
     } else {
         /* the fewest equal substeps no longer than step_size and than RK4's stability limit for
          * the plant's fastest rate (stiff damping or motor lag), at most PLANT_MAX_SUBSTEPS */
-        const double rate = heli_fastest_rate(&s->p, s->x, s->u);
-        const int stiff = rate * s->step_size > HELI_RK4_STABLE;
+        /* the parameter set's bound settles it when it and the angles' rates allow step_size and
+         * the lag states are within |K_t V_max|: heli_fastest_rate is then no larger, so its
+         * verdict is the same, and it is computed only when the plant may be stiff */
+        const double lag_limit = fabs(s->p.K_t * s->p.V_max);
+        const int calm = s->rate_bound * s->step_size <= HELI_RK4_STABLE &&
+                         fmax(fabs(s->x[3]), fabs(s->x[4])) * s->step_size <= HELI_RK4_STABLE &&
+                         (!(s->p.tau_m > 0.0) || (fabs(s->x[6]) <= lag_limit && fabs(s->x[7]) <= lag_limit));
+        const double rate = calm ? 0.0 : heli_fastest_rate(&s->p, s->x, s->u);
+        const int stiff = !calm && rate * s->step_size > HELI_RK4_STABLE;
         const double longest = stiff ? HELI_RK4_STABLE / rate : s->step_size;
         const double ratio = h / longest;
         const double steps = ceil(ratio - 1e-9 * ratio);

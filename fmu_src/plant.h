@@ -52,6 +52,9 @@ typedef struct {
     double cached_h;
     double Phi[HELI_NX][HELI_NX];
     double Gam[HELI_NX][HELI_NZ];
+    /* 1/s: heli_fastest_rate_for(p, 2 |K_t V_max|, 0), the fastest rate of the parameter set
+     * while the lag states are within |K_t V_max| (refresh_derived) */
+    double rate_bound;
 } PlantState;
 
 /* The most RK4 substeps one communication step may take (about 0.2 s of work): a longer step is
