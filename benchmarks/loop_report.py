@@ -3,9 +3,11 @@ the machine, and the Markdown of `benchmarks/results.md`."""
 
 from __future__ import annotations
 
+import math
 import os
 import statistics
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -150,15 +152,31 @@ def paired_ratios(figures: dict[str, dict[str, Any]], num: str, den: str,
     return [(x / a["steps"]) / (y / b["steps"]) for x, y in zip(a[key], b[key], strict=False) if x and y]
 
 
+def median_interval(values: Sequence[float], level: float = 0.95) -> list[float] | None:
+    """A distribution-free interval of the median at `level` or more (order statistics: the
+    k-th smallest and k-th largest value, k the largest with P(Binomial(n, 1/2) < k) <= (1 -
+    level) / 2); None when there are too few values for it."""
+    n = len(values)
+    tail, k = 0.0, 0
+    while k < n and tail + math.comb(n, k) / 2**n <= (1.0 - level) / 2:
+        tail += math.comb(n, k) / 2**n
+        k += 1
+    if k == 0:
+        return None
+    ordered = sorted(values)
+    return [ordered[k - 1], ordered[n - k]]
+
+
 def paired_summary(figures: dict[str, dict[str, Any]], num: str, den: str) -> dict[str, Any]:
-    """The paired ratios of wall and CPU time with their median and quartiles, and the ratio of the
-    medians, side by side."""
+    """The paired ratios of wall and CPU time with their median, quartiles and the 95 % interval
+    of the median, and the ratio of the medians, side by side."""
     out: dict[str, Any] = {"ratio_of_medians": ratio(figures, num, den, "us_per_step")}
     for key, label in (("seconds", "wall"), ("cpu_seconds", "cpu")):
         r = paired_ratios(figures, num, den, key)
         out[f"{label}_ratios"] = r
         out[f"{label}_median"] = statistics.median(r) if r else None
         out[f"{label}_quartiles"] = [float(q) for q in np.percentile(r, [25, 75])] if r else None
+        out[f"{label}_median_interval_95"] = median_interval(r)
     return out
 
 
@@ -270,6 +288,8 @@ def markdown(results: dict[str, Any]) -> str:
     for t in results["targets"]:
         p = t.get("paired")
         if p and p["wall_ratios"]:
+            ci = p.get("wall_median_interval_95")
+            interval = f"95 % interval of the median {ci[0]:.3f}-{ci[1]:.3f}, " if ci else ""
             cpu = (f"; of CPU time: median {_fmt(p['cpu_median'], '.3f')}, quartiles "
                    + "-".join(_fmt(q, ".3f") for q in p["cpu_quartiles"]) if p["cpu_ratios"] else "")
             lines += ["", f"{t['key']}: {len(p['wall_ratios'])} rounds, each a paired ratio of the two "
@@ -277,7 +297,8 @@ def markdown(results: dict[str, Any]) -> str:
                       f"{_fmt(p['wall_median'], '.3f')}, quartiles "
                       + "-".join(_fmt(q, ".3f") for q in p["wall_quartiles"])
                       + f", range {min(p['wall_ratios']):.3f}-{max(p['wall_ratios']):.3f}, "
-                      f"{p['rounds_meeting']} of them {t['target']}{cpu}; "
+                      + interval
+                      + f"{p['rounds_meeting']} of them {t['target']}{cpu}; "
                       f"the ratio of the two medians {_fmt(p['ratio_of_medians'], '.3f')}."]
     lines += ["", "Load caveat: the machine is shared; every ratio above is of figures measured side by side "
               "in this run (repetitions interleaved), absolute figures move with the load average."]

@@ -52,3 +52,19 @@ def test_unpaired_target_is_the_ratio_of_medians() -> None:
     out = evaluate(target, figures)
     assert out["ratio"] == pytest.approx(25.0)
     assert out["verdict"] == "met" and "paired" not in out
+
+
+@pytest.mark.parametrize("n", [5, 6, 9, 15, 40])
+def test_median_interval_is_the_order_statistics_binomial_tails_give(n: int) -> None:
+    from scipy.stats import binom
+
+    from benchmarks.loop_report import median_interval
+
+    values = [float(v) for v in range(n, 0, -1)]  # any order
+    # the reference: the largest k with P(X <= k - 1) <= 2.5 %, X ~ Binomial(n, 1/2)
+    ks = [k for k in range(1, n + 1) if binom.cdf(k - 1, n, 0.5) <= 0.025]
+    expected = [float(max(ks)), float(n + 1 - max(ks))] if ks else None
+    assert median_interval(values) == expected
+    if expected:  # its coverage is at least 95 %
+        k = int(expected[0])
+        assert 1.0 - 2.0 * binom.cdf(k - 1, n, 0.5) >= 0.95
