@@ -410,13 +410,28 @@ static PlantStatus check_state(Plant *plant, const char *where, const PlantState
     return PLANT_OK;
 }
 
+/* |K_t V_max| (N): the thrust a rotor's lag state tends to at the largest voltage. */
+static double lag_limit(const HeliParams *p) { return fabs(p->K_t * p->V_max); }
+
 /* The linear model's matrices and the bound of the fastest rate from the (validated)
  * parameters; the step cache emptied. */
 static void refresh_derived(PlantState *s) {
-    const double thrust = fabs(s->p.K_t * s->p.V_max);
+    const double thrust = lag_limit(&s->p);
     heli_linear_system(&s->p, s->F, s->G);
     s->cached_h = 0.0;
     s->rate_bound = heli_fastest_rate_for(&s->p, thrust + thrust, 0.0);
+}
+
+/* The rate (1/s) that may shorten the RK4 substeps below step_size: heli_fastest_rate at the
+ * state, or 0 when the parameter set's bound settles that it cannot (the bound and the angles'
+ * rates allow step_size and the lag states are within |K_t V_max|: heli_fastest_rate is then
+ * no larger, so the verdict is the same, and it is computed only when the plant may be stiff). */
+static double limiting_rate(const PlantState *s) {
+    const double limit = lag_limit(&s->p);
+    const int calm = s->rate_bound * s->step_size <= HELI_RK4_STABLE &&
+                     fmax(fabs(s->x[3]), fabs(s->x[4])) * s->step_size <= HELI_RK4_STABLE &&
+                     (!(s->p.tau_m > 0.0) || (fabs(s->x[6]) <= limit && fabs(s->x[7]) <= limit));
+    return calm ? 0.0 : heli_fastest_rate(&s->p, s->x, s->u);
 }
 
 /* Discard for Model Exchange (the importer may retry with a smaller step), else Error. */
@@ -650,15 +665,8 @@ PlantStatus plant_do_step(Plant *plant, const char *function, double t, double h
     } else {
         /* the fewest equal substeps no longer than step_size and than RK4's stability limit for
          * the plant's fastest rate (stiff damping or motor lag), at most PLANT_MAX_SUBSTEPS */
-        /* the parameter set's bound settles it when it and the angles' rates allow step_size and
-         * the lag states are within |K_t V_max|: heli_fastest_rate is then no larger, so its
-         * verdict is the same, and it is computed only when the plant may be stiff */
-        const double lag_limit = fabs(s->p.K_t * s->p.V_max);
-        const int calm = s->rate_bound * s->step_size <= HELI_RK4_STABLE &&
-                         fmax(fabs(s->x[3]), fabs(s->x[4])) * s->step_size <= HELI_RK4_STABLE &&
-                         (!(s->p.tau_m > 0.0) || (fabs(s->x[6]) <= lag_limit && fabs(s->x[7]) <= lag_limit));
-        const double rate = calm ? 0.0 : heli_fastest_rate(&s->p, s->x, s->u);
-        const int stiff = !calm && rate * s->step_size > HELI_RK4_STABLE;
+        const double rate = limiting_rate(s);
+        const int stiff = rate * s->step_size > HELI_RK4_STABLE;
         const double longest = stiff ? HELI_RK4_STABLE / rate : s->step_size;
         const double ratio = h / longest;
         const double steps = ceil(ratio - 1e-9 * ratio);
