@@ -77,7 +77,7 @@ class Deadline:
                 ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(self._tid), exc)
 
     def __enter__(self) -> Deadline:
-        if self.seconds and 0 < self.seconds <= threading.TIMEOUT_MAX:
+        if 0 < self.seconds <= threading.TIMEOUT_MAX:
             self._tid, self._active = threading.get_ident(), True
             self._timer = threading.Timer(self.seconds, self._fire)
             self._timer.daemon = True
