@@ -7,7 +7,7 @@ the previous one is removed; on an error or an interrupt the temporary folder is
 previous folder stays as it was. So a re-run, a run with fewer output formats or an interrupted
 run never leaves files of two runs in one folder. The swap is one `renameat2(RENAME_EXCHANGE)`
 on Linux (atomic even under SIGKILL), two renames elsewhere; SIGINT and SIGTERM arriving during
-the swap are held until it is done.
+the swap and the removal of the previous folder are held until both are done.
 
 A folder is only ever replaced when it is a run folder: it holds `run.json` (written by
 `write_run_record`), or only the files an earlier version wrote without one. Anything else is
@@ -62,23 +62,20 @@ def replace_folder(folder: Path) -> Iterator[Path]:
     make_folder(folder.parent)
     _remove_abandoned(folder)
     tmp = folder.with_name(f".{folder.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    old: Path | None = None
     tmp.mkdir()
     try:
         yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    old: Path | None = None
-    try:
-        with _held_signals():  # a signal held here is raised as the block ends, after the swap
+        # a signal held here is raised as the block ends: after the swap and after the previous
+        # folder (now under the temporary name) is gone, so an interrupt leaves no half of it
+        with _held_signals():
             old = _swap(tmp, folder)
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
     except BaseException:
         if old is None:  # not swapped: the temporary folder still holds the new files
             shutil.rmtree(tmp, ignore_errors=True)
         raise
-    finally:
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
 
 
 def make_folder(folder: Path, what: str = "a folder for the results (--out)") -> Path:
