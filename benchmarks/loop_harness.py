@@ -43,7 +43,7 @@ HERE = Path(__file__).resolve().parent
 def paper_loop(d: Design, stop_time: float) -> Loop:
     """The paper's experiment as a fresh `Loop` (as `tests/test_master.paper_loop("exact")`)."""
     return Loop(
-        sample_time=TS, stop_time=stop_time, u0=d.model.u0, servo=LQServo(d.servo),
+        sample_time=TS, stop_time=stop_time, u0=d.model.u0, controller=LQServo(d.servo),
         observer=DisturbanceObserver(d.observer), compensator=Compensator(d.model, "exact"),
         saturation=Saturation(V_MAX), sensor=Sensor(ENCODER_COUNTS),
         reference=Reference(Constant(0.0), Constant(0.0)),

@@ -126,16 +126,68 @@ class Result:
         return write_scenario_run(Path(folder), scenario, self.run, self.metrics, self.wall_time)
 
 
-def run(scenario: ScenarioLike, set: Mapping[str, Any] | None = None) -> Result:
+def run(scenario: ScenarioLike, set: Mapping[str, Any] | None = None, *, controller: Any = None,
+        allow_code: bool = False) -> Result:
     """Run a scenario (path, shipped name, dict or `Scenario`, with `set` changes) against its
-    plant FMU (built on first use). Nothing is written; `Result.save` writes the files."""
+    plant FMU (built on first use). Nothing is written; `Result.save` writes the files.
+
+    `controller` replaces the scenario's: a discrete python-control `StateSpace` (dt = the
+    sample time, input labels from `heli3dof.controller.interface.INPUTS`, outputs u_f, u_b; it
+    runs in the native kernel), or any object with `inputs` and `step(t, x) -> (u_f, u_b)`
+    (and optionally `reset()`; it runs on the numpy path). A scenario whose file names code
+    (`controller.type = "python"`) runs only with `allow_code=True`."""
     from .experiment.run import run_scenario
     from .sim.metrics import compute_metrics
 
     s = load_scenario(scenario, set)
+    if controller is not None:
+        s = with_controller(s, controller)
+    elif s.controller.type == "python" and not allow_code:
+        raise ConfigError(s.file or "heli3dof.run", "controller.entry", s.controller.entry,
+                          "a scenario that names code runs it only with heli3dof.run(..., allow_code=True) "
+                          "(heli3dof run: --allow-code)")
     start = _time.perf_counter()
     r = run_scenario(s)
     return Result(s, r, compute_metrics(r), _time.perf_counter() - start)
+
+
+def with_controller(s: Scenario, controller: Any) -> Scenario:
+    """The scenario with `controller` (a discrete python-control StateSpace, or an object with
+    `inputs` and `step`) in place of its own; its `data` (what `Result.save` writes as
+    scenario.toml) holds the state space's matrices, or names the object's class."""
+    import copy
+    from dataclasses import replace
+
+    from .blocks.controllers import check_inputs
+    from .config.scenario import LQ_SERVO_KEYS
+    from .controller.interface import ControllerSpecError, from_statespace
+    from .errors import Heli3DoFError
+
+    data = copy.deepcopy(dict(s.data))
+    table = {k: v for k, v in data.get("controller", {}).items()
+             if k not in (*LQ_SERVO_KEYS, "type", "file", "A", "B", "C", "D", "inputs", "outputs", "x0",
+                          "entry", "args")}
+    if all(hasattr(controller, name) for name in ("A", "B", "C", "D", "dt")):
+        try:
+            lin = from_statespace(controller, s.controller.sample_time)
+        except ControllerSpecError as exc:
+            raise ConfigError("heli3dof.run", f"controller.{exc.field}", exc.value, exc.allowed) from None
+        table.update(type="state-space", A=lin.A.tolist(), B=lin.B.tolist(), C=lin.C.tolist(),
+                     D=lin.D.tolist(), inputs=list(lin.inputs), outputs=["u_f", "u_b"], x0=lin.x0.tolist())
+        data["controller"] = table
+        out = scenario_from_dict(data, s.file)
+        return replace(out, changes=s.changes,
+                       controller=replace(out.controller, linear=replace(lin, x0=lin.x0)))
+    try:
+        check_inputs(controller)
+    except Heli3DoFError as exc:
+        raise ConfigError("heli3dof.run", "controller", type(controller).__name__, str(exc)) from None
+    cls = type(controller)
+    table.update(type="python", entry=f"{cls.__module__}:{cls.__qualname__}")
+    data["controller"] = table
+    spec = replace(s.controller, type="python", entry=table["entry"], args={}, linear=None,
+                   instance=controller)
+    return replace(s, controller=spec, data=data)
 
 
 def design(source: ScenarioLike | None = None, set: Mapping[str, Any] | None = None, *,

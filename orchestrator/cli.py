@@ -56,15 +56,19 @@ def _run(args: argparse.Namespace) -> int:
     import time
 
     from .config.scenario_schema import load_scenario
+    from .experiment.build import build_loop
     from .experiment.run import run_scenario
     from .output.results import write_scenario_run
     from .output.run_folder import replace_folder
 
     scenario = load_scenario(args.scenario, _assignments(args))
+    if scenario.controller.type == "python":
+        refuse_code(str(scenario.data["controller"]["entry"]), scenario.file, args.allow_code)
     start = time.perf_counter()
+    loop = build_loop(scenario)  # a design or a controller that cannot be made: no run folder
     try:  # the signal files stream into a temporary folder that replaces the run's when complete
         with replace_folder(Path(args.out) / scenario.name) as tmp:
-            result = run_scenario(scenario, tmp)
+            result = run_scenario(scenario, tmp, loop)
             wall = time.perf_counter() - start
             metrics = result.metrics
             folder = write_scenario_run(Path(args.out), scenario, result, metrics, wall, streamed=True,
@@ -76,6 +80,15 @@ def _run(args: argparse.Namespace) -> int:
         print(f"  note: {note}")
     print(f"  files: {folder}{os.sep}")
     return 0 if result.status == "ok" else 1
+
+
+def refuse_code(entry: str, file: object, allowed: bool) -> None:
+    """ConfigError unless the user allowed a scenario or study that names code (`entry`, "" if
+    none) to run it."""
+    if entry and not allowed:
+        raise ConfigError(file, "controller.entry", entry,
+                          "a controller class runs only with --allow-code: the file names Python code, "
+                          "which heli3dof imports and runs")
 
 
 def summary_text(name: str, m: Metrics, wall: float, disturbed: bool = True) -> str:
@@ -215,6 +228,9 @@ def parser(command_name: str | None = None) -> argparse.ArgumentParser:
                 "1: the run diverged or the plant failed (the files are written)")
     r.add_argument("scenario", help="scenario file (.toml) or the name of a shipped scenario")
     r.add_argument("--out", default="results", help="results folder (default: results)")
+    r.add_argument("--allow-code", action="store_true",
+                   help="run the Python code a scenario names (controller.type = \"python\"); without it "
+                        "such a scenario is refused")
     add_set_argument(r, "scenario")
     r.set_defaults(run=_run)
 

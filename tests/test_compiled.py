@@ -30,7 +30,7 @@ def make_loop(observer: bool = True, noise: bool = False, mode: str = "exact", s
     volts = ({"V_f": Sum([Chirp(0.5, 0.2, 3.0, 2.0, start=0.3), step_signal(1.7, 0.2)]),
               "V_b": Chirp(0.5, 0.2, 3.0, 2.0, start=0.3)} if excitation else {})
     return Loop(
-        sample_time=1e-3, stop_time=stop_time, u0=d.model.u0, servo=LQServo(d.servo, 0.02),
+        sample_time=1e-3, stop_time=stop_time, u0=d.model.u0, controller=LQServo(d.servo, 0.02),
         observer=DisturbanceObserver(d.observer) if observer else None,
         compensator=Compensator(d.model, mode), saturation=Saturation(6.0),
         sensor=Sensor((4096, 4096, 8192), noise_std=(2e-3, 2e-3, 1e-3) if noise else None, seed=7),
@@ -54,11 +54,11 @@ def block_loop(plant: FMUPlant, loop: Loop) -> np.ndarray:
         exc = np.array([loop.excitation[m].step(t) if m in loop.excitation else 0.0 for m in ("V_f", "V_b")])
         if loop.observer is not None:
             x_hat = loop.observer.step(y_meas, u_applied).copy()
-            u = loop.servo.step(r, y_meas, x_hat).copy()
+            u = loop.controller.step(r, y_meas, x_hat).copy()
             comp = loop.compensator.step(x_hat[6])
             out[k, COLUMN["elevation_est"]:COLUMN["elevation_est"] + 7] = x_hat
         else:
-            u = loop.servo.step(r, y_meas).copy()
+            u = loop.controller.step(r, y_meas).copy()
             comp = 0.0
         v_cmd = loop.u0 + u + comp + exc
         v = loop.saturation.step(v_cmd).copy()
@@ -162,7 +162,7 @@ def test_lockstep_equals_separate_runs() -> None:
 def test_failing_and_diverging_runs_leave_the_others_alone() -> None:
     good = make_loop(stop_time=4.0)
     unstable = make_loop(stop_time=4.0)
-    unstable.servo = LQServo(dataclasses.replace(unstable.servo.design, K_d=-unstable.servo.design.K_d), 0.02)
+    unstable.controller = LQServo(dataclasses.replace(unstable.controller.design, K_d=-unstable.controller.design.K_d), 0.02)
     big = make_loop(stop_time=4.0, torque=1e308)  # a torque that overflows the plant's state
     unstable.max_angle = math.pi / 2
     no_stops = {"eps_min": -1000.0, "eps_max": 1000.0, "rho_min": -1000.0, "rho_max": 1000.0}

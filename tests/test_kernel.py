@@ -102,7 +102,7 @@ def test_kernel_equals_python_on_every_study(path: Path) -> None:
 def test_failing_and_diverging_runs_match_between_engines() -> None:
     def loops() -> list[Loop]:
         unstable = make_loop(stop_time=4.0)
-        unstable.servo = LQServo(dataclasses.replace(unstable.servo.design, K_d=-unstable.servo.design.K_d),
+        unstable.controller = LQServo(dataclasses.replace(unstable.controller.design, K_d=-unstable.controller.design.K_d),
                                  0.02)
         unstable.max_angle = np.pi / 2  # without stops the angles run away
         return [make_loop(stop_time=4.0), unstable, make_loop(stop_time=4.0, torque=1e308)]
@@ -136,8 +136,8 @@ def test_unknown_blocks_fall_back_to_the_python_path(monkeypatch: pytest.MonkeyP
     loop = make_loop(stop_time=1.0)
     plain = run_loop(fmu(name="k"), loop, engine="native")
     custom = make_loop(stop_time=1.0)
-    custom.servo = AntiWindupServo(custom.servo.design, 0.02)
-    with pytest.raises(ValueError, match="servo is a AntiWindupServo"):
+    custom.controller = AntiWindupServo(custom.controller.design, 0.02)
+    with pytest.raises(ValueError, match="controller is a AntiWindupServo"):
         run_loop(fmu(name="n"), custom, engine="native")
     used: list[str] = []
     python_engine = master._python_engine

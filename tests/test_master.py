@@ -25,7 +25,7 @@ ONSET = 2.0  # s: the wind torque step, after the loop has settled at hover
 def paper_loop(mode: str, stop_time: float = 8.0, quantise: bool = True, torque: float = 0.647) -> Loop:
     d = design("nominal", sample_time=1e-3)
     return Loop(
-        sample_time=1e-3, stop_time=stop_time, u0=d.model.u0, servo=LQServo(d.servo),
+        sample_time=1e-3, stop_time=stop_time, u0=d.model.u0, controller=LQServo(d.servo),
         observer=DisturbanceObserver(d.observer), compensator=Compensator(d.model, mode),
         saturation=Saturation(24.0), sensor=Sensor(None if not quantise else (4096, 4096, 8192)),
         reference=Reference(Constant(0.0), Constant(0.0)),
@@ -89,9 +89,9 @@ def test_clay_mass_is_the_papers_torque() -> None:
 def test_destabilising_gain_stops_as_diverged() -> None:
     """Without the stops the angles run away: a diverged run, cut at its first sample out of range."""
     loop = paper_loop("off", stop_time=20.0, quantise=False)
-    servo = loop.servo
+    servo = loop.controller
     bad = dataclasses.replace(servo.design, K_d=-servo.design.K_d)
-    loop.servo = LQServo(bad)
+    loop.controller = LQServo(bad)
     loop.max_angle = math.pi / 2
     r = run_fmu(2, loop, NO_STOPS)
     assert r.status == "diverged"
@@ -105,7 +105,7 @@ def test_destabilising_gain_with_the_stops_is_not_diverged() -> None:
     """With the stops the same gain drives the arm onto them: finite outputs, so not diverged;
     the angles stay within the stops."""
     loop = paper_loop("off", stop_time=20.0, quantise=False)
-    loop.servo = LQServo(dataclasses.replace(loop.servo.design, K_d=-loop.servo.design.K_d))
+    loop.controller = LQServo(dataclasses.replace(loop.controller.design, K_d=-loop.controller.design.K_d))
     r = run_fmu(2, loop)
     assert r.status == "ok" and np.isfinite(r.data).all()
     assert P["eps_min"] <= r["elevation"].min() and r["elevation"].max() <= P["eps_max"]

@@ -12,11 +12,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..controller.interface import LinearController
 from ..model.params import ParameterSet
 
 DISTURBANCE_INPUTS = ("w_d", "w_p", "w_t")
 DISTURBANCE_TYPES = ("step", "ramp", "gust", "clay")
 REFERENCE_TYPES = ("constant", "steps", "ramp")
+#: [controller] type: the paper's LQ servo, a user's discrete state space, a user's Python object.
+CONTROLLER_TYPES = ("lq-servo", "state-space", "python")
+#: [controller] keys of the LQ servo alone.
+LQ_SERVO_KEYS = ("method", "Q", "R", "derivative_time_constant", "hold_integrators_on_stop")
 EXCITATION_INPUTS = ("both", "V_f", "V_b")
 EXCITATION_TYPES = ("step", "steps", "ramp", "chirp", "prbs")
 OUTPUT_FORMATS = ("csv", "mat", "parquet", "json", "png", "svg")
@@ -44,7 +49,11 @@ class PlantSpec:
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """[controller] and [design]: the LQ servo and the set it is designed from."""
+    """[controller] and [design]: the controller and the set the design (hover voltage, observer,
+    compensation, and the LQ servo) comes from. `type` (CONTROLLER_TYPES) says which controller
+    runs: the LQ servo of `method`, `Q`, `R`; the state space `linear`; or the Python class of
+    `entry` ("/abs/file.py:Class" or "module:Class") built with `args`, or the object `instance`
+    given to `heli3dof.run`."""
 
     design_parameters: ParameterSet        # the design set with its overrides applied
     allow_negative_hover: bool
@@ -55,6 +64,22 @@ class ControllerSpec:
     derivative_time_constant: float        # s, used without the observer
     hold_integrators_on_stop: bool = False  # conditional integration while the arm rests on its stop
     motors_off_at: float = math.inf         # s: the motors are cut (0 V) from this time on
+    type: str = "lq-servo"                  # lq-servo | state-space | python
+    linear: LinearController | None = None  # state-space: the checked matrices
+    entry: str = ""                         # python: "/abs/path.py:Class" or "module:Class"
+    args: Mapping[str, Any] = field(default_factory=dict)  # python: the constructor's keyword arguments
+    instance: Any = field(default=None, compare=False, repr=False)  # python: an object given to the API
+
+    def describe(self) -> str:
+        """Which controller runs, in a few words (summary rows, the printed summary)."""
+        if self.type == "state-space" and self.linear is not None:
+            return f"state-space {self.linear.source}"
+        if self.type == "python":
+            if self.instance is not None:
+                return f"python {type(self.instance).__name__}"
+            file, _, name = self.entry.rpartition(":")
+            return f"python {Path(file).name}:{name}" if file.endswith(".py") else f"python {self.entry}"
+        return "lq-servo"
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,14 @@ from .._toml import read_toml
 from ..blocks.signals import ENCODER_COUNTS
 from ..controller.compensation import COMPENSATION_MODES
 from ..controller.discrete import DEFAULT_SAMPLE_TIME
+from ..controller.interface import (
+    ESTIMATE_INPUTS,
+    OUTPUTS,
+    ControllerSpecError,
+    LinearController,
+    linear_controller,
+    load_controller_file,
+)
 from ..controller.observer import DEFAULT_OBSERVER_POLES, OBSERVER_METHODS
 from ..controller.servo import DEFAULT_Q, DEFAULT_R, SERVO_METHODS
 from ..errors import ConfigError
@@ -30,11 +38,13 @@ from ..model.variables import parameter_names
 from ..sim.loop import PLANT_INPUTS, PLANT_OUTPUTS, SIGNALS
 from .keys import BUILTIN_FMUS
 from .scenario import (
+    CONTROLLER_TYPES,
     DEFAULT_FORMATS,
     DISTURBANCE_INPUTS,
     DISTURBANCE_TYPES,
     EXCITATION_INPUTS,
     EXCITATION_TYPES,
+    LQ_SERVO_KEYS,
     MAX_SAMPLE_TIME,
     MAX_SAMPLES,
     MAX_TRAVEL_REFERENCE,
@@ -115,6 +125,7 @@ def scenario_from_dict(data: Mapping[str, Any], file: Path | None = None,
     controller = _controller(top.table("design"), top.table("controller"), plant, plant_table, base,
                              stop_time)
     observer = _observer(top.table("observer"))
+    _check_estimates(controller, observer, top, where)
     compensation = _compensation(top.table("compensation"), observer)
     sim = top.table("simulation")
     max_angle = sim.number("max_angle", math.inf, gt=0.0, unit="rad")
@@ -249,14 +260,101 @@ def _controller(d: Table, c: Table, plant: PlantSpec, plant_table: Table, here: 
         raise ConfigError(c.file, "stop_time", stop_time,
                           f"a multiple of controller.sample_time ({ts:g} s), as the run records the samples "
                           f"0, Ts, ..., stop_time: e.g. {below:.12g} or {above:.12g}")
+    kind = c.string("type", "lq-servo", choices=CONTROLLER_TYPES)
+    if kind != "lq-servo":
+        for key in LQ_SERVO_KEYS:
+            if c.has(key):
+                raise c.fail(key, c.data[key], f"no '{key}' with controller.type = '{kind}': it applies to "
+                                               "type = 'lq-servo' (the paper's servo) only")
     method = c.string("method", "riccati", choices=SERVO_METHODS)
     Q = _weights(c, "Q", 8, DEFAULT_Q, definite=False)
     R = _weights(c, "R", 2, DEFAULT_R, definite=True)
     tau = c.number("derivative_time_constant", 0.01, gt=0.0, unit="s")
     hold = c.boolean("hold_integrators_on_stop", False)
     off = c.number("motors_off_at", math.inf, ge=0.0, unit="s")
+    linear, entry, args = None, "", dict[str, Any]()
+    if kind == "state-space":
+        linear = _state_space(c, here, ts)
+    elif kind == "python":
+        entry, args = _python_entry(c, here)
     c.done()
-    return ControllerSpec(design_set, allow_negative, ts, method, Q, R, tau, hold, off)
+    return ControllerSpec(design_set, allow_negative, ts, method, Q, R, tau, hold, off, kind, linear, entry,
+                          args)
+
+
+#: [controller] keys of a state space given inline; `file` names a .npz or .mat file instead.
+INLINE_STATE_SPACE = ("A", "B", "C", "D", "inputs", "outputs")
+
+
+def _state_space(c: Table, here: Path, ts: float) -> LinearController:
+    """[controller] type = "state-space": `file` (.npz/.mat, relative to the scenario) or the
+    matrices inline, and `x0`."""
+    x0 = c.raw("x0", None, "a list of initial controller states")
+    if c.has("file"):
+        inline = [k for k in INLINE_STATE_SPACE if c.has(k)]
+        if inline:
+            raise c.fail(inline[0], c.data[inline[0]],
+                         "either controller.file or the matrices inline, not both")
+        spec = c.string("file", allowed="the path of a .npz or .mat file with arrays A, B, C, D, inputs, "
+                                        "outputs (relative to the scenario file)")
+        path = Path(spec) if Path(spec).is_absolute() else here / spec
+        if not path.is_file():
+            raise c.fail("file", spec, f"an existing .npz or .mat file (no file {path})")
+        try:
+            linear = load_controller_file(path, ts)
+            if x0 is not None:
+                linear = linear_controller(linear.A, linear.B, linear.C, linear.D, linear.inputs,
+                                           x0=x0, source=linear.source)
+        except ControllerSpecError as exc:
+            if exc.field in ("x0", "file"):
+                raise c.fail(exc.field, exc.value if exc.field == "x0" else spec, exc.allowed) from None
+            raise c.fail("file", spec, f"array {exc.field} of {path.name} is {exc.value}; allowed: "
+                                       f"{exc.allowed}") from None
+        return linear
+    missing = [k for k in ("A", "B", "C", "D", "inputs") if not c.has(k)]
+    if missing:
+        raise c.fail(missing[0], None, "controller.file (a .npz or .mat file), or the matrices A, B, C, D "
+                                       "and inputs inline, for type = 'state-space'")
+    values = {k: c.raw(k, list(OUTPUTS) if k == "outputs" else None, "") for k in INLINE_STATE_SPACE}
+    try:
+        return linear_controller(**values, x0=x0, source="inline")
+    except ControllerSpecError as exc:
+        raise c.fail(exc.field, exc.value, exc.allowed) from None
+
+
+def _python_entry(c: Table, here: Path) -> tuple[str, dict[str, Any]]:
+    """[controller] type = "python": `entry` ("file.py:Class", the file relative to the scenario,
+    or "module:Class") and `args` (keyword arguments of its constructor). Nothing is imported
+    here: a scenario that names code runs it only when allowed (`--allow-code`)."""
+    allowed = ("'file.py:Class' (a file relative to the scenario file) or 'module:Class', the class of "
+               "an object with inputs and step(t, x) -> (u_f, u_b)")
+    spec = c.string("entry", allowed=allowed)
+    module, sep, name = spec.rpartition(":")
+    if not sep or not module or not name.isidentifier():
+        raise c.fail("entry", spec, allowed)
+    if module.endswith(".py"):
+        path = Path(module) if Path(module).is_absolute() else here / module
+        if not path.is_file():
+            raise c.fail("entry", spec, f"{allowed}; no file {path}")
+        entry = f"{path.resolve()}:{name}"
+    elif all(part.isidentifier() for part in module.split(".")):
+        entry = spec
+    else:
+        raise c.fail("entry", spec, allowed)
+    args = c.raw("args", {}, "a table of the constructor's keyword arguments")
+    if not isinstance(args, dict):
+        raise c.fail("args", args, "a table of the constructor's keyword arguments (args = { kp = 1.0 })")
+    return entry, dict(args)
+
+
+def _check_estimates(c: ControllerSpec, o: ObserverSpec, top: Table, where: Any) -> None:
+    """A controller that reads the observer's estimates needs the observer on."""
+    used = c.linear.inputs if c.linear is not None else ()
+    wanted = [n for n in used if n in ESTIMATE_INPUTS]
+    if wanted and not o.enabled:
+        key = "controller.file" if "file" in top.data.get("controller", {}) else "controller.inputs"
+        raise ConfigError(where, key, wanted[0], "inputs without the observer's estimates when "
+                                                 "observer.enabled = false (the estimates come from it)")
 
 
 def _poles(t: Table) -> tuple[complex, ...]:

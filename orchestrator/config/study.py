@@ -254,6 +254,15 @@ class Study:
         """The validated scenario of a run (ConfigError for a drawn value out of range)."""
         return scenario_from_dict(spec.data, self.scenario_file)
 
+    def code_entries(self) -> list[str]:
+        """The Python controller classes (`controller.entry`, as written) its runs name, once each."""
+        entries: dict[str, None] = {}
+        for cell in range(self.n_cells):
+            controller = self.cell_data(cell).get("controller", {})
+            if isinstance(controller, dict) and controller.get("type") == "python":
+                entries[str(controller.get("entry", ""))] = None
+        return list(entries)
+
     def fmus(self) -> list[tuple[str, dict[str, str], int]]:
         """Distinct (plant.fmu, plant.variables) of the cells, with the first cell using each."""
         seen: dict[str, tuple[str, dict[str, str], int]] = {}

@@ -35,12 +35,17 @@ class Systems:
       inputs r_eps, r_lam (rad), w_d (N m); outputs eps, rho, lam (rad), u_f, u_b (V).
     - `observer`: the disturbance observer (paper Eq. 13; discrete: the current estimator):
       inputs u_f, u_b (V), eps, rho, lam (rad); outputs eps_hat ... lam_dot_hat, w_d_hat.
+    - `controller`: the LQ servo as a controller of the interface (`heli3dof.controller.interface`,
+      what `heli3dof.run(..., controller=...)` takes): states g_eps, g_lam (its integrators);
+      inputs r_eps, r_lam, eps, lam (rad), eps_hat ... lam_dot_hat; outputs u_f, u_b (V about u0,
+      before the compensation). Discrete: `g[k+1] = g[k] + Ts (r[k] - y[k])` as the loop runs it.
     Continuous, or discrete with `dt` = the sample time (plant by zero-order hold).
     """
 
     plant: ct.StateSpace
     servo_loop: ct.StateSpace
     observer: ct.StateSpace
+    controller: ct.StateSpace
 
 
 @dataclass(frozen=True)
@@ -110,7 +115,14 @@ def systems(d: Design, discrete: bool = False) -> Systems:
     else:
         observer = ct.ss(o.A_d - o.G @ o.C_d, np.hstack([o.B_d, o.G]), np.eye(7), np.zeros((7, 5)),
                          states=obs_out, inputs=obs_in, outputs=obs_out, name="observer")
-    return Systems(plant, servo_loop, observer)
+    hats = _hat(PLANT_STATES)
+    step = ts if discrete else 1.0
+    B_c = np.hstack([step * np.eye(2), -step * np.eye(2), np.zeros((2, 6))])  # r, [eps, lam], hats
+    D_c = np.hstack([np.zeros((2, 4)), K[:, 2:]])
+    controller = ct.ss(np.eye(2) if discrete else np.zeros((2, 2)), B_c, K[:, :2], D_c,
+                       *((ts,) if discrete else ()), states=["g_eps", "g_lam"],
+                       inputs=["r_eps", "r_lam", "eps", "lam", *hats], outputs=list(INPUTS), name="lq_servo")
+    return Systems(plant, servo_loop, observer, controller)
 
 
 def open_loop(d: Design) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -8,6 +8,7 @@ import math
 import numpy as np
 
 from ..blocks.control import Compensator, DisturbanceObserver, LQServo, Saturation
+from ..blocks.controllers import PythonController, StateSpaceController
 from ..blocks.signals import (
     PRBS,
     Chirp,
@@ -25,7 +26,7 @@ from ..config.scenario import DISTURBANCE_INPUTS, Scenario, SignalSpec
 from ..controller.design import Design
 from ..controller.observer import disturbance_observer
 from ..controller.servo import lq_servo
-from ..errors import DesignError
+from ..errors import ConfigError, DesignError
 from ..model.linear import linear_model
 from ..model.params import ParameterSet
 from ..sim.loop import Loop
@@ -82,7 +83,7 @@ def build_loop(scenario: Scenario) -> Loop:
     """Design the controller from the design set and build every block of the run."""
     c = scenario.controller
     d = scenario_design(scenario)
-    model, servo = d.model, d.servo
+    model = d.model
     plant = scenario.plant.parameters
     observer = None
     if scenario.observer.enabled:  # its prior: hover, or the plant's initial state
@@ -105,7 +106,7 @@ def build_loop(scenario: Scenario) -> Loop:
             excitation[motor] = parts[0] if len(parts) == 1 else Sum(parts)
     return Loop(
         sample_time=c.sample_time, stop_time=scenario.stop_time, u0=model.u0,
-        servo=LQServo(servo, derivative_time_constant=c.derivative_time_constant),
+        controller=controller_block(scenario, d),
         observer=observer, compensator=Compensator(model, scenario.compensation),
         saturation=Saturation(plant["V_max"]),
         sensor=Sensor(s.counts if s.quantise else None, noise_std=s.noise_std, seed=s.seed),
@@ -114,6 +115,27 @@ def build_loop(scenario: Scenario) -> Loop:
         disturbances=disturbances, excitation=excitation, max_angle=scenario.max_angle,
         max_rate=scenario.max_rate, integrator_hold_below=_hold_below(scenario),
         motors_off_at=c.motors_off_at)
+
+
+def controller_block(scenario: Scenario, d: Design) -> LQServo | StateSpaceController | PythonController:
+    """The scenario's controller: the LQ servo of the design, the state space, or the Python
+    object (the one given to the API, or a new instance of `controller.entry` with its `args`:
+    this imports and runs the user's code)."""
+    c = scenario.controller
+    if c.type == "state-space":
+        assert c.linear is not None
+        return StateSpaceController(c.linear)
+    if c.type == "python":
+        from ..errors import Heli3DoFError
+        from .entry import build_instance
+
+        where = scenario.file or scenario.name
+        obj = c.instance if c.instance is not None else build_instance(c.entry, c.args, where)
+        try:
+            return PythonController(obj, c.describe())
+        except Heli3DoFError as exc:
+            raise ConfigError(where, "controller.entry", c.entry or type(obj).__name__, str(exc)) from None
+    return LQServo(d.servo, derivative_time_constant=c.derivative_time_constant)
 
 
 def _hold_below(scenario: Scenario) -> float:

@@ -5,21 +5,22 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..config.scenario import Scenario
-from ..sim.loop import Result
+from ..sim.loop import Loop, Result
 from ..sim.master import run_loop
 from .build import build_loop
 
 
-def run_scenario(scenario: Scenario, folder: Path | None = None) -> Result:
+def run_scenario(scenario: Scenario, folder: Path | None = None, loop: Loop | None = None) -> Result:
     """Run the scenario against its plant FMU (started at rest, motors at the plant's hover voltage).
 
     With `folder`, the scenario's signal files (CSV, MAT, Parquet: `output.formats`, `.signals`,
     `.interval`) are streamed into it while the run goes (`heli3dof.output.recording`), and the
     Result keeps only what its figures need (every `output.interval`, none without figures);
-    without, the Result holds every sample. `Result.metrics` are those of every sample."""
+    without, the Result holds every sample. `Result.metrics` are those of every sample. `loop`:
+    the scenario's blocks when already built (`build_loop`)."""
     from ..sim.plant import FMUPlant, resolve_fmu
 
-    loop = build_loop(scenario)
+    loop = build_loop(scenario) if loop is None else loop
     recorder = None
     if folder is not None:
         from ..output.recording import scenario_recorder

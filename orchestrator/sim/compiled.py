@@ -1,29 +1,33 @@
 """The controller blocks of a `Loop` as one affine map per sample, for the master's fast path.
 
 Between the sensor's quantiser and the amplifier limit, every block of the loop is linear:
-the observer, the servo with its integrators (or its derivative filter when the observer is
-off), the compensation and the added voltage excitation. `compile_loop` composes their discrete
-matrices into one matrix `F` so that a sample costs one matrix product, whatever the number of
-runs advanced together.
+the observer, the controller (the paper's LQ servo with its integrators, or its derivative
+filter when the observer is off; or a user's discrete state space), the compensation and the
+added voltage excitation. `compile_loop` composes their discrete matrices into one matrix `F`
+so that a sample costs one matrix product, whatever the number of runs advanced together.
 
 Per run the master keeps a working row `w` with these columns (see `Layout`)::
 
-    y(6) | counts(3) | xc(nc) | g(2) | one | V(2) | dist(3) | r(2) | exc(2) | xc'(nc) | g'(2) | cmd(2)
+    y(6) | counts(3) | xc(nc) | g(ng) | one | V(2) | dist(3) | r(2) | exc(2) | xc'(nc) | g'(ng) | cmd(2)
     \\_ plant outputs  \\__________________ s: input of F __________________/   \\________ F s _________/
 
 - `counts`: encoder readings `floor((y + noise + q/2) / q)` (or the angles themselves without
   quantisation, `q = 1`);
-- `xc`: controller state: the observer estimate `[x, w_d]` (nc = 7), or the derivative filter
-  `[v, y_last]` (nc = 6) when the observer is off;
-- `g`: integrators of the tracking errors; `one`: a constant 1 (carries u0);
+- `xc`: the observer estimate `[x, w_d]` (nc = 7); with the LQ servo and the observer off, the
+  derivative filter `[v, y_last]` (nc = 6); nothing (nc = 0) for a user's controller without it;
+- `g`: the controller's own state: the LQ servo's integrators of the tracking errors (ng = 2), a
+  user's state-space state z (ng = its order), nothing for a Python controller (which keeps its
+  own); `one`: a constant 1 (carries u0);
 - `V`: the voltages applied (after the limit); `dist`: `[w_d, w_p, w_t]`; `r`: references;
 - `exc`: the scenario's voltage excitation `[V_f, V_b]`, added to `cmd` as it is (identity
   columns of F; nothing else reads them). `dist`, `r`, `exc` are the exogenous block, known in
   advance and copied in with one assignment per sample;
-- `xc'`, `g'`: the next state; `cmd`: motor voltages before the limit.
+- `xc'`, `g'`: the next state; `cmd`: motor voltages before the limit (for a Python controller:
+  without its output, which the master adds after calling it).
 
 A sample: counts, then `[xc', g', cmd] = F s`, then `V = clip(cmd)`, then `xc, g <- xc', g'`.
-The same equations as the blocks' `step` methods (`heli3dof.blocks.control`), composed.
+The same equations as the blocks' `step` methods (`heli3dof.blocks.control`,
+`heli3dof.blocks.controllers`), composed.
 """
 
 from __future__ import annotations
@@ -34,15 +38,21 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..blocks.control import LQServo
+from ..blocks.controllers import PythonController, StateSpaceController
+from ..controller.interface import ESTIMATE_INPUTS, INPUTS
+
 if TYPE_CHECKING:
     from .loop import Loop
 
 
 @dataclass(frozen=True)
 class Layout:
-    """Column offsets of the working row for a controller state of size `nc`."""
+    """Column offsets of the working row for an observer (or filter) state of size `nc` and a
+    controller state of size `ng`."""
 
     nc: int
+    ng: int = 2
 
     y: int = 0
     counts: int = 6
@@ -57,7 +67,7 @@ class Layout:
 
     @property
     def one(self) -> int:
-        return self.g + 2
+        return self.g + self.ng
 
     @property
     def V(self) -> int:
@@ -87,7 +97,7 @@ class Layout:
 
     @property
     def cmd(self) -> int:
-        return self.out + self.nc + 2
+        return self.out + self.nc + self.ng
 
     @property
     def width(self) -> int:
@@ -99,7 +109,8 @@ class CompiledLoop:
     """One run's controller as the matrix F and the elementwise parts around it."""
 
     layout: Layout
-    F: np.ndarray          # (nc + 4) x (s width)
+    kind: str              # "lq-servo", "state-space" or "python" (see KINDS)
+    F: np.ndarray          # (nc + ng + 2) x (s width)
     q: np.ndarray          # encoder quantum per angle, rad (1.0 without quantisation)
     quantised: bool
     v_max: float           # V
@@ -109,20 +120,33 @@ class CompiledLoop:
     seed: int | None
     observer: bool
     derivative_a: float    # filter pole a = exp(-Ts / tau) (observer off)
-    x0: np.ndarray         # initial controller state xc (observer prior mapped back one sample)
+    x0: np.ndarray         # initial [xc, g] (observer prior mapped back one sample; z0)
 
-    def structure(self) -> tuple[int, bool, bool]:
-        """What runs must share to be advanced together: (nc, quantised, noisy)."""
-        return (self.layout.nc, self.quantised, bool(np.any(self.noise_std > 0)))
+    def structure(self) -> tuple[int, int, str, bool, bool]:
+        """What runs must share to be advanced together: (nc, ng, kind, quantised, noisy)."""
+        return (self.layout.nc, self.layout.ng, self.kind, self.quantised, bool(np.any(self.noise_std > 0)))
+
+
+#: What a loop's controller compiles to: the LQ servo and a state space into F entirely; a
+#: Python controller's F gives the observer and the command without the controller's output.
+KINDS = {LQServo: "lq-servo", StateSpaceController: "state-space", PythonController: "python"}
 
 
 def compile_loop(loop: Loop) -> CompiledLoop:
-    """Compose the loop's blocks (servo, observer or derivative filter, compensator) into F."""
+    """Compose the loop's blocks (controller, observer or derivative filter, compensator) into F."""
+    if isinstance(loop.controller, LQServo):
+        return _compile_lq_servo(loop)
+    return _compile_user(loop)
+
+
+def _compile_lq_servo(loop: Loop) -> CompiledLoop:
+    """F of the paper's LQ servo with the observer, or with its derivative filter."""
+    assert isinstance(loop.controller, LQServo)
     Ts = loop.sample_time
     sensor = loop.sensor
     quantised = all(q > 0 for q in sensor.q)
     q = np.array(sensor.q if quantised else (1.0, 1.0, 1.0))
-    K = np.asarray(loop.servo.design.K_d)  # 2 x 8 over [g_eps, g_lam, eps, rho, lam, deps, drho, dlam]
+    K = np.asarray(loop.controller.design.K_d)  # 2 x 8 over [g_eps, g_lam, eps, rho, lam, deps, drho, dlam]
     Kg, Kx = K[:, :2], K[:, 2:]
     u0 = loop.u0
     observer = loop.observer is not None
@@ -154,7 +178,7 @@ def compile_loop(loop: Loop) -> CompiledLoop:
         # cmd = u0 + Kg g + Kx x'[:6] + gain * x'[6] (both motors)
         state_gain = np.hstack([Kx, np.full((2, 1), gain)])  # 2 x 7, acting on x'
     else:
-        a = loop.servo.derivative_pole
+        a = loop.controller.derivative_pole
         b = (1.0 - a) / Ts
         # v' = a v + b (y - y_last), y_last' = y; xc = [v (3), y_last (3)]
         F[0:3, c] = b * Dq
@@ -177,9 +201,89 @@ def compile_loop(loop: Loop) -> CompiledLoop:
     F[rows_cmd, one] += u0
     F[rows_cmd, exc] += np.eye(2)  # + the excitation, before the limit
     return CompiledLoop(
-        layout=L, F=F, q=q, quantised=quantised, v_max=float(loop.saturation.v_max), u0=u0,
+        layout=L, kind="lq-servo", F=F, q=q, quantised=quantised, v_max=float(loop.saturation.v_max), u0=u0,
         compensation_gain=gain, noise_std=np.asarray(sensor.noise_std, dtype=float), seed=sensor.seed,
-        observer=observer, derivative_a=a, x0=x0)
+        observer=observer, derivative_a=a, x0=np.concatenate([x0, np.zeros(2)]))
+
+
+def _compile_user(loop: Loop) -> CompiledLoop:
+    """F of a user's controller: the observer (when on), then `z' = A z + B v`, `cmd = u0 + C z
+    + D v + compensation + excitation` with v the controller's inputs in terms of s (a Python
+    controller: z and its output left out; the master adds its output to cmd)."""
+    ctrl = loop.controller
+    kind = KINDS[type(ctrl)]
+    sensor = loop.sensor
+    quantised = all(q > 0 for q in sensor.q)
+    q = np.array(sensor.q if quantised else (1.0, 1.0, 1.0))
+    u0 = loop.u0
+    observer = loop.observer is not None
+    linear = ctrl.controller if isinstance(ctrl, StateSpaceController) else None
+    nc, nz = (7 if observer else 0), (linear.states if linear is not None else 0)
+    L = Layout(nc, nz)
+    s0 = L.counts
+    F = np.zeros((nc + nz + 2, L.exc + 2 - s0))
+    rows_x, rows_z, rows_cmd = slice(0, nc), slice(nc, nc + nz), slice(nc + nz, nc + nz + 2)
+    gain, x0 = 0.0, np.zeros(nc + nz)
+    if observer:
+        assert loop.observer is not None
+        d = loop.observer.design
+        IMC = np.eye(7) - d.M @ d.C_d
+        B1 = IMC @ d.Gamma_d
+        F[rows_x, L.counts - s0:L.counts - s0 + 3] = d.M @ np.diag(q)
+        F[rows_x, L.xc - s0:L.xc - s0 + 7] = IMC @ d.Phi_d
+        F[rows_x, L.V - s0:L.V - s0 + 2] = B1
+        F[rows_x, L.one - s0] = -B1.sum(axis=1) * u0
+        gain = float(loop.compensator.gain)
+        x0[:7] = np.linalg.solve(d.Phi_d, loop.observer.state.copy())
+    if linear is not None:
+        v = np.vstack([_input_row(name, L, q, F[rows_x]) for name in linear.inputs]).reshape(-1, F.shape[1])
+        g = slice(L.g - s0, L.g - s0 + nz)
+        F[rows_z, :] = linear.B @ v
+        F[rows_z, g] += linear.A
+        F[rows_cmd, :] = linear.D @ v
+        F[rows_cmd, g] += linear.C
+        x0[nc:] = linear.x0
+    if observer:
+        F[rows_cmd, :] += gain * F[6]  # the compensation, from the new estimate of w_d
+    F[rows_cmd, L.one - s0] += u0
+    F[rows_cmd, L.exc - s0:L.exc - s0 + 2] += np.eye(2)
+    return CompiledLoop(
+        layout=L, kind=kind, F=F, q=q, quantised=quantised, v_max=float(loop.saturation.v_max), u0=u0,
+        compensation_gain=gain, noise_std=np.asarray(sensor.noise_std, dtype=float), seed=sensor.seed,
+        observer=observer, derivative_a=0.0, x0=x0)
+
+
+def _input_row(name: str, L: Layout, q: np.ndarray, estimate: np.ndarray) -> np.ndarray:
+    """A controller input as a row over s: a reference, a measured angle (counts q), or the new
+    estimate (its row of F; `estimate` holds the observer's rows)."""
+    row = np.zeros(L.exc + 2 - L.counts)
+    i = INPUTS.index(name)
+    if i < 2:
+        row[L.r - L.counts + i] = 1.0
+    elif i < 5:
+        row[i - 2] = q[i - 2]
+    else:
+        row[:] = estimate[ESTIMATE_INPUTS.index(name)]
+    return row
+
+
+def input_columns(c: CompiledLoop, inputs: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Where a Python controller's inputs are in the working row after F s, and the factor of
+    each (q for a measured angle, whose column holds the counts): v = w[index] * scale."""
+    L = c.layout
+    index, scale = [], []
+    for name in inputs:
+        i = INPUTS.index(name)
+        if i < 2:
+            index.append(L.r + i)
+            scale.append(1.0)
+        elif i < 5:
+            index.append(L.counts + i - 2)
+            scale.append(float(c.q[i - 2]))
+        else:
+            index.append(L.out + ESTIMATE_INPUTS.index(name))
+            scale.append(1.0)
+    return np.array(index, dtype=np.intp), np.array(scale)
 
 
 def noise_block(rng: np.random.Generator, std: np.ndarray, n: int = 4096) -> np.ndarray:

@@ -11,6 +11,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..blocks.control import Compensator, DisturbanceObserver, LQServo, Saturation
+from ..blocks.controllers import PythonController, StateSpaceController
 from ..blocks.signals import Reference, Sensor, Signal
 from ..errors import Heli3DoFError
 
@@ -61,7 +62,7 @@ class Loop:
     sample_time: float                 # s
     stop_time: float                   # s
     u0: float                          # V, hover voltage of the design model
-    servo: LQServo
+    controller: LQServo | StateSpaceController | PythonController
     observer: DisturbanceObserver | None
     compensator: Compensator
     saturation: Saturation
@@ -83,8 +84,8 @@ class Loop:
 
     def reset(self) -> None:
         """Every block back to its initial state (for reuse across runs)."""
-        for block in (self.servo, self.observer, self.sensor, self.reference, *self.disturbances.values(),
-                      *self.excitation.values()):
+        for block in (self.controller, self.observer, self.sensor, self.reference,
+                      *self.disturbances.values(), *self.excitation.values()):
             if block is not None:
                 block.reset()
 
@@ -93,8 +94,9 @@ class Loop:
 class Result:
     """A run: named signals (arrays with units), status and message.
 
-    `status` is `ok`, `diverged` (outputs left the physical range or stopped being finite) or
-    `error` (the plant refused a step); the arrays then end at the last good sample.
+    `status` is `ok`, `diverged` (outputs left the physical range or stopped being finite),
+    `error` (the plant refused a step) or `failed` (a Python controller raised or returned a
+    wrong value); the arrays then end at the last good sample.
     """
 
     data: np.ndarray                   # (samples, len(SIGNALS))

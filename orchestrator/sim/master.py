@@ -28,8 +28,9 @@ from typing import Any
 import numpy as np
 
 from ..blocks.control import Compensator, DisturbanceObserver, LQServo, Saturation
+from ..blocks.controllers import ControllerError, PythonController, StateSpaceController
 from ..blocks.signals import Reference, Sensor
-from .compiled import CompiledLoop, compile_loop, noise_block
+from .compiled import CompiledLoop, compile_loop, input_columns, noise_block
 from .loop import COLUMN, EXCITATION_INPUTS, PLANT_INPUTS, SIGNALS, Loop, Plant, PlantError, Result
 from .recorder import MemoryRecorder, Recorder
 
@@ -86,8 +87,9 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
     Samples go in chunks to the `recorders` (default: in memory, every `record_every`-th sample
     and the last) and to the metrics, computed on the fly (`Result.metrics`) from the samples
     `record_every` keeps (every sample by default).
-    A run ends at its first sample out of range (`diverged`) or after a step the plant refused
-    (`error`); the others go on. `engine`: see ENGINES; both give the same numbers bitwise.
+    A run ends at its first sample out of range (`diverged`), after a step the plant refused
+    (`error`) or when its Python controller fails (`failed`); the others go on. `engine`: see
+    ENGINES; both give the same numbers bitwise.
     """
     from .metrics import OnlineMetrics
 
@@ -167,8 +169,9 @@ def _finish(state: _State, recorders: Sequence[Recorder], metrics: Any) -> list[
 
 #: The parts of `CompiledLoop` that kernel.c computes: a new one (a block that compiles to more
 #: than the affine map, e.g. conditional integration) sends the loops to the Python path.
-KERNEL_COMPILED_FIELDS = frozenset({"layout", "F", "q", "quantised", "v_max", "u0", "compensation_gain",
-                                    "noise_std", "seed", "observer", "derivative_a", "x0"})
+KERNEL_COMPILED_FIELDS = frozenset({"layout", "kind", "F", "q", "quantised", "v_max", "u0",
+                                    "compensation_gain", "noise_std", "seed", "observer", "derivative_a",
+                                    "x0"})
 
 
 def _kernel_refusal(plants: Sequence[Plant], loops: Sequence[Loop],
@@ -178,7 +181,7 @@ def _kernel_refusal(plants: Sequence[Plant], loops: Sequence[Loop],
     (a new one may), and the FMU plants. A change to a shipped block's behaviour that shows in
     none of them must add its own refusal here."""
 
-    known = {"servo": (LQServo,), "observer": (DisturbanceObserver, type(None)),
+    known = {"controller": (LQServo, StateSpaceController), "observer": (DisturbanceObserver, type(None)),
              "compensator": (Compensator,), "saturation": (Saturation,), "sensor": (Sensor,),
              "reference": (Reference,)}
     fields = set(Loop.__dataclass_fields__)
@@ -219,11 +222,12 @@ class _State:
         W[:, L.one] = 1.0
         for i, c in enumerate(compiled):
             W[i, L.V:L.V + 2] = c.u0  # "previous" voltage: hover
-            W[i, L.xc:L.xc + L.nc] = c.x0
+            W[i, L.xc:L.xc + L.nc + L.ng] = c.x0
             W[i, L.y:L.y + 6] = plants[i].outputs()
         self.q = np.array([c.q for c in compiled]).reshape(R, 3)
         self.quantised = compiled[0].quantised
-        if not compiled[0].observer:  # derivative filter starts at rest on the first measurement
+        if compiled[0].kind == "lq-servo" and not compiled[0].observer:
+            # the LQ servo's derivative filter starts at rest on the first measurement
             Y, q = W[:, L.y:L.y + 3], self.q
             # quantised as every later sample
             W[:, L.xc + 3:L.xc + 6] = q * np.floor((Y + q / 2.0) / q) if self.quantised else Y
@@ -238,10 +242,11 @@ class _State:
                                     else int(math.ceil(lp.motors_off_at / self.Ts - 1e-9)) for lp in loops],
                                    dtype=np.int64)
         self.ended = np.full(R, self.n, dtype=np.int64)
-        self.status = np.zeros(R, dtype=np.int32)       # 0 going or done, 1 diverged, 2 plant error
+        # 0 going or done, 1 diverged, 2 plant error, 3 the Python controller failed
+        self.status = np.zeros(R, dtype=np.int32)
         self.fmi_status = np.zeros(R, dtype=np.int32)
         self.y_end = np.zeros((R, 6))
-        self.failure = [""] * R                         # a plant error's message
+        self.failure = [""] * R                         # a plant error's or a controller's message
 
     def outcome(self, i: int) -> tuple[str, str]:
         """Status and message of run i."""
@@ -252,6 +257,8 @@ class _State:
             messages = self.failure[i] or " | ".join(getattr(self.plants[i], "messages", [])[-3:])
             return "error", (f"plant error at t = {(k - 1) * self.Ts:.6g} s: "
                              f"{messages or 'the FMU returned an error status'}")
+        if self.status[i] == 3:
+            return "failed", f"controller failed at t = {k * self.Ts:.6g} s: {self.failure[i]}"
         return "ok", ""
 
 
@@ -327,7 +334,7 @@ def _python_engine(state: _State) -> Engine:
     def per_run(a: np.ndarray) -> np.ndarray:
         return a[0] if R == 1 else a
 
-    Y3, C, XG = per_run(W[:, L.y:L.y + 3]), per_run(W[:, L.counts:L.counts + 3]), per_run(W[:, L.xc:L.g + 2])
+    Y3, C, XG = per_run(W[:, L.y:L.y + 3]), per_run(W[:, L.counts:L.counts + 3]), per_run(W[:, L.xc:L.one])
     S, OUT = per_run(W[:, L.s]), per_run(W[:, L.out:L.width])
     XG_next, CMD = per_run(W[:, L.out:L.cmd]), per_run(W[:, L.cmd:L.cmd + 2])
     V, EXO = per_run(W[:, L.V:L.V + 2]), per_run(W[:, L.dist:L.exc + 2])
@@ -345,7 +352,8 @@ def _python_engine(state: _State) -> Engine:
     # the gates (Loop.integrator_hold_below, Loop.motors_off_at), each only where a run uses it
     hold_below, off_sample = per_run(state.hold_below), per_run(state.off_sample)
     holding, cutting = bool(np.isfinite(state.hold_below).any()), bool((state.off_sample < n).any())
-    g_now, g_next = per_run(W[:, L.g:L.g + 2]), per_run(W[:, L.out + L.nc:L.cmd])
+    g_now, g_next = per_run(W[:, L.g:L.one]), per_run(W[:, L.out + L.nc:L.cmd])
+    python = _PythonControllers(state)
     q_e = q_k[..., 0] if quantised else 1.0  # the measured elevation: counts q, or the angle itself
     step_all = stepper.step
     add, divide, floor, multiply, reduce = np.add, np.divide, np.floor, np.multiply, np.add.reduce
@@ -377,6 +385,8 @@ def _python_engine(state: _State) -> Engine:
             EXO[...] = exo_k[i]
             multiply(F, S_b, out=P)
             reduce(P, axis=-1, out=OUT)
+            if python.runs:
+                python.add_outputs(k)
             if holding:  # the arm on its stop: the integrators keep their value
                 on_stop = C[..., 0] * q_e <= hold_below
                 g_next[...] = np.where(on_stop[..., None] if R > 1 else on_stop, g_now, g_next)
@@ -398,6 +408,48 @@ def _python_engine(state: _State) -> Engine:
         return count
 
     return run
+
+
+class _PythonControllers:
+    """The runs whose controller is a Python object: per sample, after F s, each one's step is
+    called with its inputs from the working row and its output added to the command. A failure
+    ends that run (`failed`, status 3) at this sample."""
+
+    def __init__(self, state: _State) -> None:
+        self.state = state
+        self.runs = [i for i, lp in enumerate(state.loops) if isinstance(lp.controller, PythonController)]
+        self.columns = {i: input_columns(state.compiled[i], _python(state.loops[i]).inputs)
+                        for i in self.runs}
+        self.cmd = state.compiled[0].layout.cmd if state.compiled else 0
+        for i in self.runs:
+            try:
+                _python(state.loops[i]).reset()
+            except ControllerError as exc:
+                self._fail(i, 0, str(exc))
+
+    def _fail(self, i: int, k: int, message: str) -> None:
+        s = self.state
+        s.ended[i], s.status[i], s.failure[i] = k, 3, message
+
+    def add_outputs(self, k: int) -> None:
+        s = self.state
+        W, t, n = s.W, k * s.Ts, s.n
+        for i in self.runs:
+            if s.ended[i] < n:
+                continue
+            index, scale = self.columns[i]
+            try:
+                u = _python(s.loops[i]).step(t, W[i, index] * scale)
+            except ControllerError as exc:
+                self._fail(i, k, str(exc))
+                continue
+            W[i, self.cmd] += u[0]
+            W[i, self.cmd + 1] += u[1]
+
+
+def _python(loop: Loop) -> PythonController:
+    assert isinstance(loop.controller, PythonController)
+    return loop.controller
 
 
 class _Exogenous:

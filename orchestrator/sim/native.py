@@ -142,7 +142,8 @@ class HeliKernel(ctypes.Structure):
     """Mirror of `HeliKernel` in kernel.c."""
 
     _fields_ = [(name, ctypes.c_size_t) for name in
-                ("runs", "width", "s0", "ns", "out0", "nout", "xc", "nxg", "y", "counts", "v", "cmd", "exo")]
+                ("runs", "width", "s0", "ns", "out0", "nout", "xc", "nxg", "ng", "y", "counts", "v", "cmd",
+                 "exo")]
     _fields_ += [("quantised", ctypes.c_int), ("observer", ctypes.c_int), ("h", ctypes.c_double),
                  ("n", ctypes.c_long), ("every", ctypes.c_long)]
     _fields_ += [(name, ctypes.c_void_p) for name in
@@ -182,8 +183,9 @@ class Kernel:
                 raise ValueError(f"Kernel: {name} must be a C-contiguous {types.get(name, np.float64)} array")
         runs, width = W.shape
         ns = L.out - L.counts
-        if ns > MAX_COLUMNS or F.shape != (runs, L.nc + 4, ns):
-            raise ValueError(f"Kernel: F has shape {F.shape}, the layout needs {(runs, L.nc + 4, ns)}")
+        nout = L.nc + L.ng + 2
+        if ns > MAX_COLUMNS or F.shape != (runs, nout, ns):
+            raise ValueError(f"Kernel: F has shape {F.shape}, the layout needs {(runs, nout, ns)}")
         self._arrays = arrays
         self._keep: list[object] = []
         inputs, outputs = W[:, L.V:L.V + 5], W[:, L.y:L.y + 6]
@@ -195,8 +197,8 @@ class Kernel:
             for d in (m.whole, m.since):
                 d.peak, d.peak_time, d.max_error = -np.inf, np.nan, -np.inf
             m.tail, m.tail_capacity = self.tails[r].ctypes.data, self.tails.shape[1]
-        k = HeliKernel(runs=runs, width=width, s0=L.counts, ns=ns, out0=L.out, nout=L.nc + 4, xc=L.xc,
-                       nxg=L.nc + 2, y=L.y, counts=L.counts, v=L.V, cmd=L.cmd, exo=L.dist,
+        k = HeliKernel(runs=runs, width=width, s0=L.counts, ns=ns, out0=L.out, nout=nout, xc=L.xc,
+                       nxg=L.nc + L.ng, ng=L.ng, y=L.y, counts=L.counts, v=L.V, cmd=L.cmd, exo=L.dist,
                        quantised=int(quantised), observer=int(observer), h=h, n=n, every=max(1, int(every)),
                        plants=ctypes.addressof(self._instances), metrics=ctypes.addressof(self.metrics),
                        **{name: a.ctypes.data for name, a in arrays.items()})

@@ -35,6 +35,9 @@ def add_batch_arguments(parser: argparse.ArgumentParser) -> None:
                         help="recompute runs recorded as error, exception, timeout or crashed")
     parser.add_argument("--no-figures", action="store_true", help="write the summary only")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--allow-code", action="store_true",
+                        help="run the Python code the study names (controller.type = \"python\" in a "
+                             "run); without it such a study is refused")
     from ..config.overrides import add_set_argument
 
     add_set_argument(parser, "study (a study key such as monte_carlo.runs, or a key of the base scenario "
@@ -52,6 +55,10 @@ def batch_main(args: argparse.Namespace) -> int:
     from ..config.overrides import parse_assignments
 
     study = load_study(args.study, parse_assignments(getattr(args, "set", None) or []))
+    if not args.allow_code and (entries := study.code_entries()):
+        raise ConfigError(study.file, "controller.entry", entries[0],
+                          "a controller class runs only with --allow-code: the study names Python code, "
+                          "which every worker imports and runs")
     try:
         o = run_batch(study, Path(args.out), workers=args.workers, backend=args.backend,
                       scheduler=args.scheduler, progress=not args.quiet, retry_failed=args.retry_failed,

@@ -56,7 +56,8 @@ typedef struct {
     size_t runs, width;         /* runs, doubles per working row */
     size_t s0, ns;              /* F's input: working-row columns [s0, s0 + ns) */
     size_t out0, nout;          /* F's output: columns [out0, out0 + nout) */
-    size_t xc, nxg;             /* controller state and integrators: [xc, xc + nxg) <- [out0, ...) */
+    size_t xc, nxg, ng;         /* controller state and integrators: [xc, xc + nxg) <- [out0, ...);
+                                 * the last ng of them are the integrators (g) */
     size_t y, counts, v, cmd;   /* outputs (6), counts (3), applied voltages (2), commands (2) */
     size_t exo;                 /* the exogenous block (N_EXO columns) */
     int quantised, observer;
@@ -210,7 +211,7 @@ static int sample(const HeliKernel *k, size_t r, long kg, const double *exo, con
     for (size_t m = 0; m < k->nout; m++) w[k->out0 + m] = pairwise_dot(F + m * k->ns, s, k->ns);
     const double measured = k->quantised ? w[k->counts] * q[0] : w[k->counts];
     if (measured <= k->hold_below[r]) {  /* the arm on its stop: the integrators keep their value */
-        for (size_t i = k->nxg - 2; i < k->nxg; i++) w[k->out0 + i] = w[k->xc + i];
+        for (size_t i = k->nxg - k->ng; i < k->nxg; i++) w[k->out0 + i] = w[k->xc + i];
     }
     for (size_t i = 0; i < k->nxg; i++) w[k->xc + i] = w[k->out0 + i];
     double vm = k->v_max[r];
