@@ -220,18 +220,18 @@ def load_study(path: str | Path, set: Mapping[str, Any] | None = None) -> Study:
 def batch(study: str | Path | Study, workers: int = 1, backend: str = "process",
           out: str | Path = "results", set: Mapping[str, Any] | None = None,
           scheduler: str | None = None, progress: bool = False, figures: bool | None = None,
-          retry_failed: bool = False) -> BatchOutcome:
+          retry_failed: bool = False, allow_code: bool = False) -> BatchOutcome:
     """Run a study (a file or a `Study`) into `out/<study name>/` on `workers` processes
     (`backend` "process" or "dask"), resuming what is on disk. Returns a `BatchOutcome` (folder,
     runs, statuses, failures, elapsed s, files); the per-run table is `outcome.folder /
-    "summary.csv"`."""
+    "summary.csv"`. A study whose runs name Python code runs only with `allow_code=True`."""
     from .config.study import Study as _Study
     from .studies.batch import run_batch
 
     s = study if isinstance(study, _Study) and not set else load_study(
         study.file if isinstance(study, _Study) else study, set)
     return run_batch(s, Path(out), workers=workers, backend=backend, scheduler=scheduler,
-                     progress=progress, retry_failed=retry_failed, figures=figures)
+                     progress=progress, retry_failed=retry_failed, figures=figures, allow_code=allow_code)
 
 
 def identify(logs: Sequence[str | Path], prior: str | Path = "nominal", model: str = "nonlinear",

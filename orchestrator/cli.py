@@ -142,7 +142,12 @@ def _design(args: argparse.Namespace) -> None:
         given = {"controller.method": args.method, "controller.sample_time": args.sample_time,
                  "design.allow_negative_hover": True if args.allow_negative_hover else None}
         changes = {**{k: v for k, v in given.items() if v is not None}, **changes}
-        d = scenario_design(load_scenario(args.scenario, changes))
+        scenario = load_scenario(args.scenario, changes)
+        d = scenario_design(scenario)
+        c = scenario.controller
+        if c.type != "lq-servo":
+            print(report(d, as_json=args.json, controller=(c.describe(), c.linear)), end="")
+            return
     print(report(d, as_json=args.json), end="")
 
 

@@ -19,7 +19,7 @@ BUILTIN_FMUS = ("builtin", "builtin-fmi3")
 HELIPY = "helipy"
 #: Keys whose values are paths, relative to the file that gives them (or the names above, or
 #: the names of parameter sets).
-PATH_KEYS = ("plant.fmu", "plant.parameters", "design.parameters")
+PATH_KEYS = ("plant.fmu", "plant.parameters", "design.parameters", "controller.file", "controller.entry")
 _SEGMENT = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
 
 
@@ -89,6 +89,11 @@ def merge(data: dict[str, Any], changes: Mapping[str, Any]) -> dict[str, Any]:
 
 def resolve_path_value(key: str, value: Any, here: Path) -> Any:
     """Paths given in the study are relative to the study file: make them absolute."""
+    if key == "controller.entry":  # "file.py:Class" (a path) or "module:Class" (not a path)
+        file, sep, name = value.rpartition(":") if isinstance(value, str) else ("", "", "")
+        if not sep or not file.endswith(".py") or Path(file).is_absolute():
+            return value
+        return f"{(here / file).resolve()}:{name}"
     if not isinstance(value, str) or not value or Path(value).is_absolute():
         return value
     if key == "plant.fmu":

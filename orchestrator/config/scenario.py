@@ -70,6 +70,13 @@ class ControllerSpec:
     args: Mapping[str, Any] = field(default_factory=dict)  # python: the constructor's keyword arguments
     instance: Any = field(default=None, compare=False, repr=False)  # python: an object given to the API
 
+    def ignored_keys(self, data: Mapping[str, Any]) -> list[str]:
+        """The LQ servo's keys that the scenario's content `data` sets for another controller."""
+        table = data.get("controller", {})
+        if self.type == "lq-servo" or not isinstance(table, Mapping):
+            return []
+        return [f"controller.{k}" for k in LQ_SERVO_KEYS if k in table]
+
     def describe(self) -> str:
         """Which controller runs, in a few words (summary rows, the printed summary)."""
         if self.type == "state-space" and self.linear is not None:

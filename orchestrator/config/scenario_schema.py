@@ -44,7 +44,6 @@ from .scenario import (
     DISTURBANCE_TYPES,
     EXCITATION_INPUTS,
     EXCITATION_TYPES,
-    LQ_SERVO_KEYS,
     MAX_SAMPLE_TIME,
     MAX_SAMPLES,
     MAX_TRAVEL_REFERENCE,
@@ -261,11 +260,8 @@ def _controller(d: Table, c: Table, plant: PlantSpec, plant_table: Table, here: 
                           f"a multiple of controller.sample_time ({ts:g} s), as the run records the samples "
                           f"0, Ts, ..., stop_time: e.g. {below:.12g} or {above:.12g}")
     kind = c.string("type", "lq-servo", choices=CONTROLLER_TYPES)
-    if kind != "lq-servo":
-        for key in LQ_SERVO_KEYS:
-            if c.has(key):
-                raise c.fail(key, c.data[key], f"no '{key}' with controller.type = '{kind}': it applies to "
-                                               "type = 'lq-servo' (the paper's servo) only")
+    # the LQ servo's keys are checked with every type (a study may switch the type of a scenario
+    # that sets them); another controller ignores them, and its run says so (ignored_keys)
     method = c.string("method", "riccati", choices=SERVO_METHODS)
     Q = _weights(c, "Q", 8, DEFAULT_Q, definite=False)
     R = _weights(c, "R", 2, DEFAULT_R, definite=True)

@@ -30,6 +30,7 @@ from .observer import ObserverDesign, disturbance_observer, format_complex
 from .servo import ServoDesign, lq_servo
 
 if TYPE_CHECKING:
+    from .interface import LinearController
     from .systems import Margin, Systems
 
 
@@ -136,9 +137,13 @@ def design_report(params_name: str = "nominal", method: str = "riccati",
 SIGN_CONVENTION = "u = +K x_e (the paper's sign; python-control and MATLAB write u = -K x, their gain is -K)"
 
 
-def report(d: Design, as_json: bool = False) -> str:
+def report(d: Design, as_json: bool = False,
+           controller: tuple[str, LinearController | None] | None = None) -> str:
     """Text of `heli3dof design`: K (paper sign), G, u0, the closed-loop poles and the margins at
-    the plant input; or JSON (ending in a newline).
+    the plant input; or JSON (ending in a newline). `controller`: the scenario's own controller
+    when it is not the LQ servo, (its description, its LinearController or None for a Python
+    object); the report then gives the closed-loop poles of the linear model with it (JSON field
+    `controller`: type, closed_loop_poles_d as [re, im] pairs, null for a Python object).
 
     JSON fields: source, params, method, sample_time (s), u0 (V), sign_convention, servo_states,
     observer_states, measured ("eps", "rho", "lam"), K, K_d (2x8, V per state unit), G, M (7x3),
@@ -160,9 +165,39 @@ def report(d: Design, as_json: bool = False) -> str:
         "observer_enabled": d.observer_enabled, "compensation": d.compensation,
         "margins": [m.to_dict() for m in margins],
     }
+    user = None if controller is None else _user_poles(d, controller[1])
+    if controller is not None:
+        fields["controller"] = {"type": controller[0], "closed_loop_poles_d": None if user is None else
+                                _pole_pairs(user, s.sample_time)}
     if as_json:
         return json.dumps(fields, indent=2) + "\n"
-    return _text_report(d, margins)
+    text = _text_report(d, margins)
+    if controller is None:
+        return text
+    return _user_lines(d, controller[0], user) + "\n" + text
+
+
+def _user_poles(d: Design, linear: LinearController | None) -> np.ndarray | None:
+    from .systems import closed_loop
+
+    return None if linear is None else np.asarray(closed_loop(d, linear).poles())
+
+
+def _user_lines(d: Design, name: str, poles: np.ndarray | None) -> str:
+    """The scenario's own controller: its closed-loop poles on the linear design model."""
+    ts = d.servo.sample_time
+    if poles is None:
+        return (f"controller: {name} (a Python object: no closed-loop poles; the LQ servo below is not "
+                "in the loop, the observer, u0 and the compensation are)\n")
+    worst = float(np.abs(poles).max())
+    verdict = "stable" if worst < 1.0 else "UNSTABLE"
+    lines = [f"controller: {name}, in the loop instead of the LQ servo below (the observer, u0 and the "
+             "compensation are the design's)",
+             f"closed-loop poles of the linear model with it ({len(poles)}; largest |z| = {worst:.8f}: "
+             f"{verdict}):", f"{'discrete z':>30}{'|z|':>12}{'log(z)/Ts (1/s)':>26}"]
+    for z in _sorted_poles(poles, ts):
+        lines.append(f"{format_complex(z):>30}{abs(z):>12.8f}{format_complex(complex(np.log(z)) / ts):>26}")
+    return "\n".join(lines) + "\n"
 
 
 def _gain_table(title: str, K: np.ndarray, cols: Sequence[str], rows: Sequence[str]) -> list[str]:

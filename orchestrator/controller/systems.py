@@ -19,6 +19,7 @@ from .compensation import compensation_gain
 
 if TYPE_CHECKING:
     from .design import Design
+    from .interface import LinearController
 
 PLANT_STATES = ("eps", "rho", "lam", "eps_dot", "rho_dot", "lam_dot")
 MEASURED = ("eps", "rho", "lam")
@@ -176,3 +177,25 @@ def loop_margins(d: Design) -> list[Margin]:
         gm, pm, _, wpc, wgc, _ = ct.stability_margins(ct.frd(L, omega))
         out.append(Margin(name, float(gm), float(pm), float(wgc), float(wpc)))
     return out
+
+
+def closed_loop(d: Design, controller: LinearController) -> ct.StateSpace:
+    """The sampled-data loop of the design's linear model with a user's linear controller (the
+    encoders and the amplifier limit left out): the discrete plant (ZOH), the observer when the
+    design has it on, the controller, and the compensation `gain * w_d_hat` added to both motors.
+    Inputs r_eps, r_lam (rad) and w_d (N m); outputs eps, rho, lam (rad). Its poles are the loop's."""
+    ts = d.servo.sample_time
+    s = systems(d, discrete=True)
+    c = controller
+    user = ct.ss(c.A, c.B, c.C, c.D, ts, inputs=list(c.inputs), outputs=["uc_f", "uc_b"], name="controller")
+    parts = [s.plant, user]
+    if d.observer_enabled:
+        gain = compensation_gain(d.model, d.compensation)
+        parts += [s.observer, ct.ss(np.zeros((0, 0)), np.zeros((0, 3)), np.zeros((2, 0)),
+                                    np.array([[1.0, 0.0, gain], [0.0, 1.0, gain]]), ts,
+                                    inputs=["uc_f", "uc_b", "w_d_hat"], outputs=list(INPUTS), name="sum")]
+    else:
+        parts.append(ct.ss(np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((2, 0)), np.eye(2), ts,
+                           inputs=["uc_f", "uc_b"], outputs=list(INPUTS), name="sum"))
+    return ct.interconnect(parts, inplist=["r_eps", "r_lam", "w_d"], outlist=list(MEASURED), name="loop",
+                           check_unused=False)

@@ -164,10 +164,16 @@ def failure_reason(message: str) -> str:
 
 def run_batch(study: Study, out: Path, workers: int = 1, backend: str = "process",
               scheduler: str | None = None, progress: bool = True, retry_failed: bool = False,
-              figures: bool | None = None) -> BatchOutcome:
-    """Run what is missing of the study into `out/<study name>/`, then write the summary and figures."""
+              figures: bool | None = None, allow_code: bool = False) -> BatchOutcome:
+    """Run what is missing of the study into `out/<study name>/`, then write the summary and figures.
+    A study whose runs name Python code (`controller.type = "python"`) runs only with `allow_code`."""
     from .report import write_figures, write_summary
 
+    if not allow_code and (entries := study.code_entries()):
+        raise ConfigError(study.file, "controller.entry", entries[0],
+                          "a controller class runs only with --allow-code (heli3dof.batch(..., "
+                          "allow_code=True)): the study names Python code, which every worker imports and "
+                          "runs")
     if backend not in BACKENDS:
         raise ConfigError(None, "backend", backend, "one of " + ", ".join(BACKENDS))
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < (1 if backend == "dask" else 0):

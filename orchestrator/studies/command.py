@@ -55,14 +55,10 @@ def batch_main(args: argparse.Namespace) -> int:
     from ..config.overrides import parse_assignments
 
     study = load_study(args.study, parse_assignments(getattr(args, "set", None) or []))
-    if not args.allow_code and (entries := study.code_entries()):
-        raise ConfigError(study.file, "controller.entry", entries[0],
-                          "a controller class runs only with --allow-code: the study names Python code, "
-                          "which every worker imports and runs")
     try:
         o = run_batch(study, Path(args.out), workers=args.workers, backend=args.backend,
                       scheduler=args.scheduler, progress=not args.quiet, retry_failed=args.retry_failed,
-                      figures=False if args.no_figures else None)
+                      figures=False if args.no_figures else None, allow_code=args.allow_code)
     except KeyboardInterrupt:
         print(f"{study.name}: interrupted; finished runs are on disk, run the same command again to "
               "complete the study", file=sys.stderr)

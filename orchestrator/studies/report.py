@@ -23,6 +23,7 @@ Figures (PNG/SVG, matplotlib's object API as `heli3dof.output.plots`), for the c
 from __future__ import annotations
 
 import csv
+import json
 import math
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -38,6 +39,9 @@ if TYPE_CHECKING:
     from .store import ResultStore
 
 FIXED = ("run", "run_id", "cell", "sample")
+#: After the inputs: which controller ran (`ControllerSpec.describe`: lq-servo, state-space FILE,
+#: python FILE:CLASS).
+CONTROLLER = "controller"
 RESULT = ("status", "message")
 MAX_SERIES = 8
 #: Rows per Parquet row group (what the writer holds at once).
@@ -118,7 +122,7 @@ def key_label(study: Study, key: str) -> str:
 
 def columns(study: Study) -> list[str]:
     """The summary's columns, in order."""
-    return [*FIXED, *study.input_columns(), *RESULT, *METRICS]
+    return [*FIXED, *study.input_columns(), CONTROLLER, *RESULT, *METRICS]
 
 
 def _text(v: Any) -> str:
@@ -134,13 +138,28 @@ def _text(v: Any) -> str:
 def summary_rows(study: Study, keys: Sequence[str], store: ResultStore) -> Iterator[list[Any]]:
     """The summary's rows in run order (values, None where empty)."""
     inputs = study.input_columns()
+    controllers: dict[int, str | None] = {}
     for index, key in enumerate(keys):
         cell, sample = divmod(index, study.n_samples)
         row = store.row(key) or {"status": "missing", "message": "no result", "inputs": {}}
         given = row.get("inputs") or {}
         metrics = row.get("metrics") or {}
+        if cell not in controllers:
+            controllers[cell] = _controller(study, cell)
         yield [index, study.run_id(cell, sample), cell, sample, *(given.get(c) for c in inputs),
-               row.get("status"), row.get("message", ""), *(metrics.get(m) for m in METRICS)]
+               controllers[cell], row.get("status"), row.get("message", ""),
+               *(metrics.get(m) for m in METRICS)]
+
+
+def _controller(study: Study, cell: int) -> str | None:
+    """Which controller the cell's runs use (the controller is not drawn), None if the cell's
+    scenario is not valid (its runs say why)."""
+    from ..errors import Heli3DoFError
+
+    try:
+        return study.scenario(study.run(cell * study.n_samples)).controller.describe()
+    except Heli3DoFError:
+        return None
 
 
 def write_summary(folder: Path, study: Study, keys: Sequence[str], store: ResultStore) -> list[Path]:
@@ -165,7 +184,8 @@ def _arrow_types(study: Study) -> dict[str, Any]:
     import pyarrow as pa
 
     types: dict[str, Any] = {"run": pa.int64(), "run_id": pa.string(), "cell": pa.int64(),
-                             "sample": pa.int64(), "status": pa.string(), "message": pa.string()}
+                             "sample": pa.int64(), CONTROLLER: pa.string(), "status": pa.string(),
+                             "message": pa.string()}
     for axis in study.axes:
         values = [] if axis.key == "case" else list(axis.values)
         if values and all(isinstance(v, bool) for v in values):
@@ -354,7 +374,7 @@ def write_figures(folder: Path, study: Study) -> list[Path]:
                 ax.set_ylabel(ylabel(metric))
             if hue:
                 axes[0].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
-            axes[-1].set_xticks(np.arange(len(x_labels)), x_labels)
+            axes[-1].set_xticks(np.arange(len(x_labels)), [tick_label(x) for x in x_labels])
             axes[-1].set_xlabel(name_of(key))
             rest = [a.key for a in study.axes if a.key not in (key, hue) and len(a.values) > 1]
             _suptitle(fig, f"{study.name} (simulated): metrics by {name_of(key)}" + pooled(rest))
@@ -417,6 +437,20 @@ def write_figures(folder: Path, study: Study) -> list[Path]:
                          f"{name_of(pair[1])}{note}")
             out(f"map-{_slug(metric)}", fig)
     return written
+
+
+def tick_label(value: str) -> str:
+    """A summary value as a tick label: a table's keys and values one per line (`{}`: "none")."""
+    if not value.startswith("{"):
+        return value
+    try:
+        table = json.loads(value)
+    except ValueError:
+        return value
+    if not isinstance(table, dict):
+        return value
+    lines = [f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}" for k, v in table.items()]
+    return "\n".join(lines) or "none"
 
 
 def _slug(text: str) -> str:

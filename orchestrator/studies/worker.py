@@ -65,6 +65,9 @@ class WorkerState(threading.local):
         from ..experiment.build import build_loop
         from ..sim.compiled import compile_loop
 
+        if scenario.controller.type == "python":  # an object of the user's keeps its state: one per run
+            loop = build_loop(scenario)
+            return loop, compile_loop(loop).structure()
         key = _loop_key(scenario)
         if key not in self.loops:
             if len(self.loops) >= 64:
@@ -93,9 +96,9 @@ def _loop_key(s: Any) -> tuple[Any, ...]:
     only in the plant share their blocks (they are not changed by a run: the master compiles them)."""
     c, p = s.controller, s.plant.parameters
     return (tuple(sorted(c.design_parameters.values.items())), c.allow_negative_hover, c.sample_time,
-            c.method, c.Q, c.R, c.derivative_time_constant, s.observer, s.compensation, s.elevation,
-            s.travel, s.disturbances, s.excitations, s.sensor, s.max_angle, s.max_rate, s.stop_time,
-            p["V_max"], p["g"], p["L_a"])
+            c.method, c.Q, c.R, c.derivative_time_constant, c.hold_integrators_on_stop, c.motors_off_at,
+            c.type, c.linear, s.observer, s.compensation, s.elevation, s.travel, s.disturbances,
+            s.excitations, s.sensor, s.max_angle, s.max_rate, s.stop_time, p["V_max"], p["g"], p["L_a"])
 
 
 def failure_row(status: str, message: str) -> dict[str, Any]:
