@@ -162,7 +162,8 @@ def test_lockstep_equals_separate_runs() -> None:
 def test_failing_and_diverging_runs_leave_the_others_alone() -> None:
     good = make_loop(stop_time=4.0)
     unstable = make_loop(stop_time=4.0)
-    unstable.controller = LQServo(dataclasses.replace(unstable.controller.design, K_d=-unstable.controller.design.K_d), 0.02)
+    design = unstable.controller.design
+    unstable.controller = LQServo(dataclasses.replace(design, K_d=-design.K_d), 0.02)
     big = make_loop(stop_time=4.0, torque=1e308)  # a torque that overflows the plant's state
     unstable.max_angle = math.pi / 2
     no_stops = {"eps_min": -1000.0, "eps_max": 1000.0, "rho_min": -1000.0, "rho_max": 1000.0}

@@ -102,8 +102,8 @@ def test_kernel_equals_python_on_every_study(path: Path) -> None:
 def test_failing_and_diverging_runs_match_between_engines() -> None:
     def loops() -> list[Loop]:
         unstable = make_loop(stop_time=4.0)
-        unstable.controller = LQServo(dataclasses.replace(unstable.controller.design, K_d=-unstable.controller.design.K_d),
-                                 0.02)
+        design = unstable.controller.design
+        unstable.controller = LQServo(dataclasses.replace(design, K_d=-design.K_d), 0.02)
         unstable.max_angle = np.pi / 2  # without stops the angles run away
         return [make_loop(stop_time=4.0), unstable, make_loop(stop_time=4.0, torque=1e308)]
 

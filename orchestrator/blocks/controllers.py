@@ -94,8 +94,8 @@ class PythonController:
             raise ControllerError(f"{self.name}.step returned an array of shape {u.shape}; allowed: "
                                     "two numbers (u_f, u_b) in V")
         if not (math.isfinite(u[0]) and math.isfinite(u[1])):
-            raise ControllerError(f"{self.name}.step returned ({u[0]!r}, {u[1]!r}); allowed: finite "
-                                    "voltages")
+            raise ControllerError(f"{self.name}.step returned ({float(u[0])!r}, {float(u[1])!r}); "
+                                  "allowed: finite voltages")
         self._u[:] = u
         return self._u
 

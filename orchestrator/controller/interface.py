@@ -177,7 +177,7 @@ def load_controller_file(path: Path, sample_time: float) -> LinearController:
         elif suffix == ".mat":
             from scipy.io import loadmat
 
-            arrays = {k: v for k, v in loadmat(path, chararrays=True).items() if not k.startswith("__")}
+            arrays = {k: v for k, v in loadmat(path, simplify_cells=True).items() if not k.startswith("__")}
         else:
             raise ControllerSpecError("file", str(path), "a .npz (numpy.savez) or .mat (MATLAB) file")
     except ControllerSpecError:
