@@ -8,6 +8,9 @@ hover start, observer on, exact compensation, a 0.647 N m wind step at 2 s, enco
 quantisation. The entries (see README.md for what each one times):
 
 - `ours`: `heli3dof.sim.master.run_loop` with `FMUPlant`, recording every signal of SIGNALS;
+- `ours_state_space`: the same with the servo given as a user's state space (the LQ servo as a
+  python-control StateSpace), composed into the kernel's map; checked to give ours bitwise;
+- `ours_python_pid`: the same with the PID object of scenarios/controllers/pid.py (numpy path);
 - `plain_fmpy`: the loop a user writes from fmpy's examples (FMU2Slave.setReal/doStep/getReal
   with lists), the controller as one numpy product of the same composed matrix as ours; checked
   to give our trajectory to 1e-12 rad (it gives it bitwise);
@@ -99,12 +102,18 @@ from .loop_report import (
 
 # --- entry: ours ------------------------------------------------------------------------------
 
+#: repetitions (at least) of the entries whose paired ratio is a target (256/64 summary-only
+#: lockstep, state space / ours)
+SUMMARY_REPEATS = 15
+
+
 def ours(ctx: Context) -> Bench:
     """run_loop with FMUPlant: the loop of `heli3dof run`, in process (the native kernel)."""
     return Bench("ours", "run_loop, in process: FMUPlant, the native closed-loop kernel, every signal of "
                  "SIGNALS recorded in memory",
                  "run_loop, in process (setup: FMUPlant construction: model description, instantiate, "
-                 "initialise)", ctx.steps, once=lambda: ours_once(ctx))
+                 "initialise)", ctx.steps, once=lambda: ours_once(ctx),
+                 min_repeats=SUMMARY_REPEATS if ctx.repeats > 1 else 0)  # paired with ours_state_space
 
 
 def ours_python(ctx: Context) -> Bench:
@@ -115,11 +124,42 @@ def ours_python(ctx: Context) -> Bench:
                  check=lambda r: compare(ctx.reference, r.data, list(SIGNALS), 0.0, "Python path == ours"))
 
 
+# --- entries: a user's controller ---------------------------------------------------------------
+
+def ours_state_space(ctx: Context) -> Bench:
+    """The paper's servo given as a user's state space (`Design.to_ss().controller`: 2 states, 10
+    inputs), composed into the kernel's map: a user's linear controller of the servo's size."""
+    from heli3dof.blocks.controllers import StateSpaceController
+    from heli3dof.controller.interface import from_statespace
+
+    linear = from_statespace(ctx.design.to_ss(discrete=True).controller, TS)
+    return Bench("ours_state_space", "run_loop, in process, the native kernel, with the LQ servo as a "
+                 "user's state space (python-control StateSpace, 2 states, 10 inputs) in place of the "
+                 "servo block, every signal recorded", "run_loop, in process (setup as ours)", ctx.steps,
+                 once=lambda: ours_once(ctx, "native", lambda: StateSpaceController(linear)),
+                 check=lambda r: compare(ctx.reference, r.data, list(SIGNALS), 0.0, "state space == ours"),
+                 min_repeats=SUMMARY_REPEATS if ctx.repeats > 1 else 0)
+
+
+def ours_python_pid(ctx: Context) -> Bench:
+    """The cascaded PID of scenarios/controllers/pid.py, a Python object called per sample (the
+    numpy path), on the same experiment."""
+    import runpy
+
+    from heli3dof.blocks.controllers import PythonController
+    from heli3dof.paths import SCENARIOS
+
+    pid = runpy.run_path(str(SCENARIOS / "controllers" / "pid.py"))["PID"]
+    return Bench("ours_python_pid", "run_loop, in process, with the PID object of "
+                 "scenarios/controllers/pid.py (step(t, x) per sample, the numpy path), every signal "
+                 "recorded",
+                 "run_loop, in process (setup as ours)", ctx.steps,
+                 once=lambda: ours_once(ctx, "auto", lambda: PythonController(pid())))
+
+
 # --- entries: runs in lockstep ------------------------------------------------------------------
 
 LOCKSTEP_RUNS = 64
-#: repetitions (at least) of the summary-only lockstep entries, whose 256/64 ratio is a target
-SUMMARY_REPEATS = 15
 
 
 def _lockstep_once(ctx: Context, runs: int, summary: bool, groups: int = 1) -> Sample:
@@ -261,9 +301,9 @@ def process_figures(ctx: Context, quick: bool, log: Callable[[str], None]) -> di
 
 #: The entries, in the order they run and are reported.
 ENTRIES: tuple[BenchFactory, ...] = (
-    ours, ours_python, plain_fmpy_blocks, plain_fmpy, plain_fmpy_fast, simulate, fmu_alone, c_driver,
-    c_replay, python_control, lockstep_64, lockstep_64_summary, lockstep_256_summary, fresh_memory_64,
-    fresh_memory_64_numpy,
+    ours, ours_state_space, ours_python, ours_python_pid, plain_fmpy_blocks, plain_fmpy, plain_fmpy_fast,
+    simulate, fmu_alone, c_driver, c_replay, python_control, lockstep_64, lockstep_64_summary,
+    lockstep_256_summary, fresh_memory_64, fresh_memory_64_numpy,
 )
 
 

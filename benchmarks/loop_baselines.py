@@ -139,7 +139,8 @@ def plain_fmpy_blocks(ctx: Context) -> Bench:
 def plain_controller(ctx: Context) -> Controller:
     """Our composed controller as the plain loops' arrays (made before, untimed)."""
     c = compile_loop(paper_loop(ctx.design, ctx.horizon))
-    return Controller(c.F, c.q, c.x0, c.u0, c.v_max, c.compensation_gain, c.layout.nc, ONSET, TORQUE)
+    nc = c.layout.nc  # x0 holds [xc, g]; the plain loops start g at 0 themselves
+    return Controller(c.F, c.q, c.x0[:nc], c.u0, c.v_max, c.compensation_gain, nc, ONSET, TORQUE)
 
 
 def _with_ts(loop: Callable[..., np.ndarray]) -> Callable[..., np.ndarray]:

@@ -84,9 +84,12 @@ class Context:
         return next(v.valueReference for v in self.md.modelVariables if v.name == name)
 
 
-def ours_once(ctx: Context, engine: str = "auto") -> Sample:
-    """One run of ours (`run_loop` with `FMUPlant`): the reference every entry is checked against."""
+def ours_once(ctx: Context, engine: str = "auto", controller: Callable[[], Any] | None = None) -> Sample:
+    """One run of ours (`run_loop` with `FMUPlant`): the reference every entry is checked against;
+    `controller()` makes the loop's controller in place of the paper's servo."""
     loop = paper_loop(ctx.design, ctx.horizon)
+    if controller is not None:
+        loop.controller = controller()
     t0 = time.perf_counter()
     plant = FMUPlant(ctx.fmu, ctx.params, initial_inputs=ctx.hover)
     t1 = time.perf_counter()

@@ -81,8 +81,11 @@ TARGETS = (
     Target("lockstep_vs_plain_fmpy", "64 runs in lockstep, every sample recorded, at least 40x the plain "
            "loop's per-run-step rate", "plain_fmpy", "lockstep_64", "us_per_step", ">=", 40.0),
     Target("lockstep_256_vs_64", "256 runs in lockstep no slower per run-step than 64 (both summary only; "
-           "256 / 64, median of the rounds' paired ratios)", "lockstep_256_summary", "lockstep_64_summary",
-           "us_per_step", "<=", 1.0, paired=True),
+           "256 / 64, median of the rounds' paired ratios; equal costs, so within 2 %: targets.md)",
+           "lockstep_256_summary", "lockstep_64_summary", "us_per_step", "<=", 1.02, paired=True),
+    Target("state_space_vs_ours", "a user's state space of the LQ servo's size in the native kernel within "
+           "1.2x the LQ servo's time per step (median of the rounds' paired ratios)", "ours_state_space",
+           "ours", "us_per_step", "<=", 1.2, paired=True),
     Target("ours_vs_simulate_fmu", "ours at least 2x the steps/s of fmpy's simulate_fmu (both with setup)",
            "simulate_fmu", "ours", "us_per_step_with_setup", ">=", 2.0),
     Target("run_24h_peak_rss", "24 h simulated at Ts = 1 ms, CSV every 10 ms: peak RSS of the whole "
@@ -102,6 +105,8 @@ RATIOS = (
     ("plain_fmpy_blocks_over_ours", "plain_fmpy_blocks", "ours", "us_per_step"),
     ("plain_fmpy_over_plain_fmpy_fast", "plain_fmpy", "plain_fmpy_fast", "us_per_step"),
     ("ours_python_over_ours", "ours_python", "ours", "us_per_step"),
+    ("ours_python_pid_over_plain_fmpy", "ours_python_pid", "plain_fmpy", "us_per_step"),
+    ("ours_python_pid_over_ours", "ours_python_pid", "ours", "us_per_step"),
     ("simulate_fmu_over_ours_loop_only", "simulate_fmu", "ours", "us_per_step"),
     ("ours_over_fmu_alone", "ours", "fmu_alone", "us_per_step"),
     ("ours_over_c_driver", "ours", "c_driver", "us_per_step"),

@@ -11,12 +11,12 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-FIGURES = ("ours", "ours_python", "plain_fmpy", "plain_fmpy_fast", "plain_fmpy_blocks", "simulate_fmu",
+FIGURES = ("ours", "ours_state_space", "ours_python", "ours_python_pid", "plain_fmpy", "plain_fmpy_fast", "plain_fmpy_blocks", "simulate_fmu",
            "fmu_alone", "c_driver", "c_replay", "python_control", "lockstep_64", "lockstep_64_summary",
            "lockstep_256_summary")
 OPTIONAL = ("c_driver", "c_replay")  # need a C compiler
 TARGETS = ("ours_vs_plain_fmpy", "ours_vs_fmu_alone", "lockstep_vs_plain_fmpy", "lockstep_256_vs_64",
-           "ours_vs_simulate_fmu", "run_24h_peak_rss", "long_run_peak_growth",
+           "state_space_vs_ours", "ours_vs_simulate_fmu", "run_24h_peak_rss", "long_run_peak_growth",
            "whole_process_vs_plain_script", "batch_10000_pss")
 
 
@@ -51,8 +51,8 @@ def test_json_has_every_figure(quick: tuple[subprocess.CompletedProcess[str], Pa
         else:  # only the optional entries may be missing, and then they say why
             assert name in OPTIONAL and fig["status"] in ("skipped", "pending"), name
             assert fig["message"], name
-    for name in ("ours", "ours_python", "plain_fmpy", "plain_fmpy_fast", "simulate_fmu", "fmu_alone",
-                 "python_control", "lockstep_64", "lockstep_64_summary", "lockstep_256_summary"):
+    for name in ("ours", "ours_state_space", "ours_python", "ours_python_pid", "plain_fmpy",
+                 "plain_fmpy_fast", "simulate_fmu", "fmu_alone", "python_control", "lockstep_64", "lockstep_64_summary", "lockstep_256_summary"):
         assert figures[name]["status"] == "ok", (name, figures[name]["message"])
     assert {t["key"] for t in results["targets"]} == set(TARGETS)
     for t in results["targets"]:
@@ -66,8 +66,8 @@ def test_json_has_every_figure(quick: tuple[subprocess.CompletedProcess[str], Pa
 
 def test_every_loop_gives_our_numbers(quick: tuple[subprocess.CompletedProcess[str], Path]) -> None:
     figures = json.loads(quick[1].read_text())["figures"]
-    for name in ("ours_python", "plain_fmpy", "plain_fmpy_fast", "lockstep_64", "lockstep_64_summary",
-                 "lockstep_256_summary"):
+    for name in ("ours_state_space", "ours_python", "plain_fmpy", "plain_fmpy_fast", "lockstep_64",
+                 "lockstep_64_summary", "lockstep_256_summary"):
         assert figures[name]["check"]["passed"] is True, (name, figures[name]["check"])
 
 
