@@ -182,7 +182,7 @@ LAZY_COMMANDS = (
      "or Dask, resumable (runs already on disk are kept), with a summary (CSV, Parquet) and "
      "figures in OUT/<study name>/. At the end each distinct failure reason is printed with "
      "its count and one run.",
-     ("1: some runs failed (error, exception, timeout, crashed; diverged runs are results)",
+     ("1: some runs failed (error, exception, timeout, crashed, failed; diverged runs are results)",
       "130: interrupted (finished runs are on disk; run the same command again)"),
      ".studies.command", "add_batch_arguments", "batch_main"),
 )

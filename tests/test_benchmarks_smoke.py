@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-FIGURES = ("ours", "ours_state_space", "ours_python", "ours_python_pid", "plain_fmpy", "plain_fmpy_fast", "plain_fmpy_blocks", "simulate_fmu",
-           "fmu_alone", "c_driver", "c_replay", "python_control", "lockstep_64", "lockstep_64_summary",
-           "lockstep_256_summary")
+FIGURES = ("ours", "ours_state_space", "ours_python", "ours_python_pid", "plain_fmpy", "plain_fmpy_fast",
+           "plain_fmpy_blocks", "simulate_fmu", "fmu_alone", "c_driver", "c_replay", "python_control",
+           "lockstep_64", "lockstep_64_summary", "lockstep_256_summary")
 OPTIONAL = ("c_driver", "c_replay")  # need a C compiler
 TARGETS = ("ours_vs_plain_fmpy", "ours_vs_fmu_alone", "lockstep_vs_plain_fmpy", "lockstep_256_vs_64",
            "state_space_vs_ours", "ours_vs_simulate_fmu", "run_24h_peak_rss", "long_run_peak_growth",
@@ -52,7 +52,8 @@ def test_json_has_every_figure(quick: tuple[subprocess.CompletedProcess[str], Pa
             assert name in OPTIONAL and fig["status"] in ("skipped", "pending"), name
             assert fig["message"], name
     for name in ("ours", "ours_state_space", "ours_python", "ours_python_pid", "plain_fmpy",
-                 "plain_fmpy_fast", "simulate_fmu", "fmu_alone", "python_control", "lockstep_64", "lockstep_64_summary", "lockstep_256_summary"):
+                 "plain_fmpy_fast", "simulate_fmu", "fmu_alone", "python_control", "lockstep_64",
+                 "lockstep_64_summary", "lockstep_256_summary"):
         assert figures[name]["status"] == "ok", (name, figures[name]["message"])
     assert {t["key"] for t in results["targets"]} == set(TARGETS)
     for t in results["targets"]:

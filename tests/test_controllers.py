@@ -292,3 +292,19 @@ def test_the_shipped_lqg_file_is_what_its_script_makes(tmp_path: Path) -> None:
                 assert shipped[name].tolist() == made[name].tolist()
             else:
                 np.testing.assert_allclose(shipped[name], made[name], rtol=1e-10, atol=1e-12)
+
+
+def test_a_changed_controller_file_recomputes_its_runs(tmp_path: Path) -> None:
+    sys_ = lqg()
+    save_npz(tmp_path / "c.npz", sys_)
+    study = tmp_path / "study.toml"
+    study.write_text(_toml({"name": "file-change", "scenario": {
+        **{k: v for k, v in EXPERIMENT.items() if k != "name"}, "stop_time": 1.0,
+        "controller": {"type": "state-space", "file": "c.npz"}}}))
+    first = heli3dof.batch(study, out=tmp_path / "out", workers=0, figures=False)
+    again = heli3dof.batch(study, out=tmp_path / "out", workers=0, figures=False)
+    assert (first.computed, again.computed, again.reused) == (1, 0, 1)
+    save_npz(tmp_path / "c.npz", ct.ss(sys_.A, sys_.B, 0.5 * sys_.C, sys_.D, TS, inputs=sys_.input_labels,
+                                       outputs=sys_.output_labels))
+    changed = heli3dof.batch(study, out=tmp_path / "out", workers=0, figures=False)
+    assert changed.computed == 1

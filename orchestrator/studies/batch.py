@@ -115,7 +115,8 @@ def _sha256(path: Path) -> str:
 def prepare(study: Study) -> dict[int, str]:
     """Before any run: build what workers would otherwise race to build (the FMUs, the native
     lockstep helper), refuse plant FMUs that do not fit the plant interface (every problem
-    listed), and return the digest of each cell's FMU ('missing' when it has none: those runs fail)."""
+    listed), and return the digest of each cell's FMU ('missing' when it has none: those runs fail),
+    with that of its controller's file when it has one."""
     from fmpy import read_model_description
 
     from ..sim.native import library
@@ -139,9 +140,26 @@ def prepare(study: Study) -> dict[int, str]:
         digests[spec] = _sha256(path)
     cells: dict[int, str] = {}
     for cell in range(study.n_cells):
-        spec = study.cell_data(cell).get("plant", {}).get("fmu", "builtin")
-        cells[cell] = digests.get(spec, "missing")
+        data = study.cell_data(cell)
+        spec = data.get("plant", {}).get("fmu", "builtin")
+        controller = _controller_digest(data.get("controller", {}), base)
+        cells[cell] = digests.get(spec, "missing") + (f" controller {controller}" if controller else "")
     return cells
+
+
+def _controller_digest(table: Any, base: Path) -> str:
+    """The digest of the file a cell's controller comes from (a state space's .npz/.mat, a Python
+    class's .py), so that a changed file recomputes its runs; "" for the LQ servo or a module."""
+    if not isinstance(table, dict):
+        return ""
+    name = table.get("file") if table.get("type") == "state-space" else None
+    if table.get("type") == "python" and isinstance(table.get("entry"), str):
+        file = table["entry"].rpartition(":")[0]
+        name = file if file.endswith(".py") else None
+    if not isinstance(name, str):
+        return ""
+    path = Path(name) if Path(name).is_absolute() else base / name
+    return _sha256(path) if path.is_file() else "missing"
 
 
 def run_key(study: Study, index: int, fmu_digests: dict[int, str]) -> str:

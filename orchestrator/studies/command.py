@@ -32,7 +32,7 @@ def add_batch_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="results", help="results folder (default: results); the study "
                                                          "writes into OUT/<study name>/")
     parser.add_argument("--retry-failed", action="store_true",
-                        help="recompute runs recorded as error, exception, timeout or crashed")
+                        help="recompute runs recorded as error, exception, timeout, crashed or failed")
     parser.add_argument("--no-figures", action="store_true", help="write the summary only")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--allow-code", action="store_true",
@@ -46,7 +46,7 @@ def add_batch_arguments(parser: argparse.ArgumentParser) -> None:
 
 def batch_main(args: argparse.Namespace) -> int:
     """`heli3dof batch`: 0 when every run has a result and none failed (diverged runs are results),
-    1 when some failed (error, exception, timeout, crashed), 2 for a bad study (raised as
+    1 when some failed (error, exception, timeout, crashed, failed), 2 for a bad study (raised as
     Heli3DoFError for the CLI to print), 130 when interrupted (what is on disk is kept)."""
     from ..config.study_schema import load_study
 

@@ -13,10 +13,12 @@ if TYPE_CHECKING:  # imported where used: `heli3dof --help` stays light
     pass
 
 
-#: Statuses of a run. ok/diverged/error come from the master; the others from the batch.
-STATUSES = ("ok", "diverged", "error", "exception", "timeout", "crashed")
-#: Statuses that count as failures of the batch's machinery or of the plant (not outcomes).
-FAILED = ("error", "exception", "timeout", "crashed")
+#: Statuses of a run. ok/diverged/error/failed come from the master; the others from the batch
+#: (the store keeps a status as its index here: new ones go at the end).
+STATUSES = ("ok", "diverged", "error", "exception", "timeout", "crashed", "failed")
+#: Statuses that count as failures of the batch's machinery, of the plant or of a user's
+#: controller (`failed`), not outcomes of the experiment (`diverged` is one).
+FAILED = ("error", "exception", "timeout", "crashed", "failed")
 #: Kept samples of one lockstep group, at most (bounds a worker's memory: ~0.6 kB per sample).
 SAMPLE_BUDGET = 120_000
 #: Seconds a hung worker gets beyond twice its task's total timeout before it is killed.
