@@ -277,6 +277,11 @@ def test_a_study_runs_every_controller_with_its_name_in_the_summary(tmp_path: Pa
     assert summary["case"][:3] == ["lq-servo", "pid", "lqg"]
     dips = np.array(summary["elevation_dip"], dtype=float)
     assert len(set(dips.tolist())) == 15 and np.all(dips > 0.01)  # every run its own
+    # on Dask: each worker imports the PID itself (only the study's data travels), the same numbers
+    on_dask = heli3dof.batch(SCENARIOS / "studies" / "controllers.toml", out=tmp_path / "dask", workers=2,
+                             backend="dask", set={"stop_time": 6.0}, allow_code=True, figures=False)
+    assert on_dask.backend == "dask" and on_dask.computed == 15
+    assert (on_dask.folder / "summary.csv").read_bytes() == (o.folder / "summary.csv").read_bytes()
 
 
 def test_the_shipped_lqg_file_is_what_its_script_makes(tmp_path: Path) -> None:
