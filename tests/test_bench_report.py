@@ -41,7 +41,7 @@ def test_paired_target_takes_the_median_of_the_rounds_not_the_ratio_of_medians()
     assert out["paired"]["ratio_of_medians"] == pytest.approx(0.66)
     assert out["paired"]["cpu_median"] == pytest.approx(0.99)
     assert out["paired"]["rounds_meeting"] == 5
-    figures[target.num]["seconds"] = [4 * 1.01 * x for x in small]
+    figures[target.num]["seconds"] = [4 * 1.03 * x for x in small]  # beyond the 2 % of equal costs
     slower = evaluate(target, figures)
     assert slower["verdict"] == "MISSED" and slower["paired"]["rounds_meeting"] == 0
 
