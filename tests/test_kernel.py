@@ -29,7 +29,8 @@ from .test_compiled import fmu, make_loop
 from .test_master import NO_STOPS
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENARIOS = sorted((ROOT / "scenarios").glob("*.toml"))
+#: every shipped scenario the kernel runs (the Python controller's example runs on the numpy path)
+SCENARIOS = sorted([*(ROOT / "scenarios").glob("*.toml"), ROOT / "scenarios" / "controllers" / "lqg.toml"])
 STUDIES = sorted((ROOT / "scenarios" / "studies").glob("*.toml"))
 CAP = 6.0  # s: the scenarios are cut here (after the disturbance onsets of the shipped ones)
 ANGLES = [COLUMN["elevation"], COLUMN["pitch"], COLUMN["travel"]]
@@ -91,7 +92,11 @@ def test_kernel_equals_python_on_every_study(path: Path) -> None:
     for s in scenarios:
         key = (s.plant.fmu, master.compile_loop(build_loop(s)).structure(), s.stop_time)
         groups.setdefault(key, []).append(s)
-    for members in groups.values():
+    for (_, structure, _), members in groups.items():
+        if structure[2] == "python":  # a Python controller: the numpy path only
+            with pytest.raises(ValueError, match="controller is a PythonController"):
+                run_loops([fmu(name="refused")], [build_loop(members[0])], engine="native")
+            continue
         runs = both(members)
         for a, b in zip(runs["python"], runs["native"], strict=True):
             assert_same(a, b)
