@@ -44,7 +44,7 @@ from .profiles import DEGREE, pieces
 AXES = ("elevation", "travel")
 #: Defaults of the limits: pitch (rad), voltage margin (V), distance from the elevation stops (rad).
 DEFAULT_PITCH_LIMIT = 0.5
-DEFAULT_VOLTAGE_MARGIN = 8.0
+DEFAULT_VOLTAGE_MARGIN = 10.0
 DEFAULT_STOP_MARGIN = 0.05
 #: The planner keeps the limits with this relative safety (its check grid is finite).
 SAFETY = 1e-3
@@ -347,7 +347,8 @@ class Trajectory:
         return x[:, [0, 2]]
 
     def command(self, t: np.ndarray) -> np.ndarray:
-        """The commands as given, [elevation, travel] (rad) at times t: (n, 2)."""
+        """The commands as given (before any rounding to the grid), [elevation, travel] (rad) at
+        times t: (n, 2)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         return np.column_stack([self.commands["elevation"].value(t), self.commands["travel"].value(t)])
 
@@ -458,7 +459,7 @@ def usage(params: Mapping[str, float], limits: Limits, eps: np.ndarray, lam: np.
 def plan(params: ParameterSet | Mapping[str, float], elevation: Command, travel: Command, stop_time: float,
          pitch_limit: float = DEFAULT_PITCH_LIMIT, voltage_margin: float = DEFAULT_VOLTAGE_MARGIN,
          stop_margin: float = DEFAULT_STOP_MARGIN, sample_time: float = DEFAULT_SAMPLE_TIME,
-         start: tuple[float, float] | None = None) -> Trajectory:
+         start: tuple[float, float] | None = None, grid: tuple[float, float] | None = None) -> Trajectory:
     """Plan the trajectory for the commands of elevation and travel (rad) up to `stop_time` (s).
 
     `params`: the design parameter set (a `ParameterSet` or a mapping with all plant
@@ -466,7 +467,11 @@ def plan(params: ParameterSet | Mapping[str, float], elevation: Command, travel:
     voltages stay within V_max - margin), `stop_margin` (rad from the elevation stops).
     `start`: the trajectory's initial (eps, lam), default the set's eps0, lambda0 (the plant's
     initial angles); a command whose initial value differs is reached by a move at t = 0.
-    Commands after `stop_time` are left out. DesignError for a request the plant cannot do.
+    `grid`: encoder quanta (rad) of elevation and travel, or None: every target is rounded to
+    the nearest multiple, a code value of the encoder, so that the integrators can come to rest
+    (a quantised loop with integral action dithers between the two codes around a target
+    between them). Commands after `stop_time` are left out. DesignError for a request the plant
+    cannot do.
     """
     p = dict(params.values) if isinstance(params, ParameterSet) else dict(params)
     ts = check_sample_time(sample_time)
@@ -481,6 +486,9 @@ def plan(params: ParameterSet | Mapping[str, float], elevation: Command, travel:
     s0 = (float(p["eps0"]), float(p["lambda0"])) if start is None else (
         _finite("start elevation", start[0]), _finite("start travel", start[1]))
     limits = Limits(limits.pitch, limits.voltage, min(limits.eps_low, s0[0]), max(limits.eps_high, s0[0]))
+    given = (elevation, travel)
+    if grid is not None:
+        elevation, travel = (_snap(c, _finite("grid", q)) for c, q in zip(given, grid, strict=True))
     events: list[tuple[float, int, float, float]] = []  # (time, axis, height, ramp)
     for axis, cmd in enumerate((elevation, travel)):
         previous = s0[axis]
@@ -502,7 +510,17 @@ def plan(params: ParameterSet | Mapping[str, float], elevation: Command, travel:
     for time, axis, height, ramp in sorted(events, key=lambda e: (e[0], e[1])):
         planner.add(AXES[axis], time, height, ramp)
     lead = 0.5 * ts + float(p.get("tau_m", 0.0))
-    return Trajectory(p, elevation, travel, planner.segments, s0, limits, ts, lead)
+    return Trajectory(p, *given, planner.segments, s0, limits, ts, lead)
+
+
+def _snap(cmd: Command, q: float) -> Command:
+    """The command with every value rounded to the nearest multiple of q (rad)."""
+    if not q > 0.0:
+        raise DesignError(f"grid quanta must be > 0 rad, got {q!r}")
+    def r(v: float) -> float:
+        return round(v / q) * q
+
+    return Command(r(cmd.initial), tuple(Move(m.time, r(m.target), m.duration) for m in cmd.moves))
 
 
 def _limits(p: Mapping[str, float], pitch_limit: float, voltage_margin: float, stop_margin: float) -> Limits:
