@@ -38,7 +38,7 @@ def combined():
 
 
 def test_inverse_reproduces_the_plan_through_the_contract_equations(combined):
-    """The design plant (equations.py, DOP853 at rtol 1e-11) driven by the plan's voltages from
+    """The design plant (equations.py, DOP853 at rtol 1e-12) driven by the plan's voltages from
     the plan's initial state follows the planned angles."""
     def f(t: float, x: np.ndarray) -> np.ndarray:
         v = combined.voltages(np.array([t]))[0]
@@ -46,7 +46,7 @@ def test_inverse_reproduces_the_plan_through_the_contract_equations(combined):
                                      P_NOM)[:6]
 
     x0 = combined.state(np.array([0.0]))[0]
-    sol = solve_ivp(f, (0.0, 20.0), x0, method="DOP853", rtol=1e-11, atol=1e-12, max_step=0.01,
+    sol = solve_ivp(f, (0.0, 20.0), x0, method="DOP853", rtol=1e-12, atol=1e-13, max_step=0.01,
                     dense_output=True)
     t = np.linspace(0.0, 20.0, 4001)
     err = np.abs(sol.sol(t).T - combined.state(t)).max(axis=0)

@@ -38,7 +38,7 @@ from scipy.interpolate import PPoly
 from ..errors import DesignError
 from ..model.params import ParameterSet, hover_voltage
 from .discrete import DEFAULT_SAMPLE_TIME, check_sample_time
-from .flatness import Inverse, gravity_torque, inverse
+from .flatness import gravity_torque, inverse
 from .profiles import DEGREE, pieces
 
 AXES = ("elevation", "travel")
@@ -246,7 +246,26 @@ def _merge(initial: float, segments: list[_Segment]) -> PPoly:
 
 
 def _derivatives(poly: PPoly, t: np.ndarray) -> np.ndarray:
-    return np.stack([poly(t, nu) for nu in range(5)])
+    """The piecewise polynomial and its first four derivatives at times t, (5, n): one interval
+    search and one Horner pass with the derivatives alongside (five `PPoly` calls cost ten
+    times more); pointwise, so any chunk of t gives the same bits. Outside the breakpoints the
+    first and last pieces (constants here) extend."""
+    x, c = poly.x, poly.c
+    i = np.clip(np.searchsorted(x, t, side="right") - 1, 0, c.shape[1] - 1)
+    w = t - x[i]
+    cc = c[:, i]
+    d = np.zeros((5, t.size))
+    d[0] = cc[0]
+    for k in range(1, c.shape[0]):
+        for j in range(min(k, 4), 0, -1):
+            d[j] *= w
+            d[j] += d[j - 1]
+        d[0] *= w
+        d[0] += cc[k]
+    d[2] *= 2.0
+    d[3] *= 6.0
+    d[4] *= 24.0
+    return d
 
 
 class Trajectory:
@@ -289,57 +308,61 @@ class Trajectory:
         """When the last move is over, s (0 without moves)."""
         return float(self._bounds[-1]) if self._bounds.size else 0.0
 
-    def _rest_index(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per time: whether it is at rest, and the index of its rest interval."""
-        i = np.searchsorted(self._bounds, t, side="right")
-        return (i % 2 == 0), i // 2
-
     def flat(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Elevation and travel with their first four derivatives at times t: two (5, n) arrays
         (rad, rad/s, ...)."""
-        t = np.asarray(t, dtype=float)
+        t = np.atleast_1d(np.asarray(t, dtype=float))
         return _derivatives(self._eps, t), _derivatives(self._lam, t)
 
-    def _inverse(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, Inverse | None, np.ndarray]:
-        """(eps, lam) derivatives, the inverse at the moving times (None if none) and the mask."""
-        rest, idx = self._rest_index(t)
-        moving = ~rest
-        eps = np.zeros((5, t.size))
-        lam = np.zeros((5, t.size))
-        eps[0], lam[0] = self._rest[idx, 0], self._rest[idx, 1]
-        inv = None
-        if moving.any():
-            e, m = self.flat(t[moving])
-            eps[:, moving], lam[:, moving] = e, m
-            inv = inverse(self.params, e, m)
-        return eps, lam, inv, moving
+    def _evaluate(self, t: np.ndarray, lead: float) -> np.ndarray:
+        """x_ref at times t and the inverse's voltages at t + lead: (n, 8). Times outside every
+        move take their rest interval's values; the others are evaluated in one pass (without
+        masks when a chunk is all moving, the common case during a move)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        n = t.size
+        out = np.zeros((n, 8))
+        if n == 0:
+            return out
+        ends = np.searchsorted(self._bounds, [t.min(), t.max() + lead], side="right")
+        if ends[0] == ends[1] and ends[0] % 2 == 0:  # all in one rest interval: one row
+            j = ends[0] // 2
+            out[:, 0], out[:, 2], out[:, 6:] = self._rest[j, 0], self._rest[j, 1], self._rest_v[j]
+            return out
+        both = np.concatenate([t, t + lead])
+        i = np.searchsorted(self._bounds, both, side="right")
+        moving = i % 2 == 1
+        if not moving.all():
+            rest = i // 2  # the rest interval at or before each time
+            out[:, 0], out[:, 2] = self._rest[rest[:n], 0], self._rest[rest[:n], 1]
+            out[:, 6:] = self._rest_v[rest[n:]]
+        if not moving.any():
+            return out
+        every = bool(moving.all())
+        e, m = self.flat(both if every else both[moving])
+        inv = inverse(self.params, e, m)
+        k = n if every else int(np.count_nonzero(moving[:n]))
+        cols = np.stack([e[0, :k], inv.rho[:k], m[0, :k], e[1, :k], inv.rho_dot[:k], m[1, :k]], axis=1)
+        volts = np.stack([inv.V_f[k:], inv.V_b[k:]], axis=1)
+        if every:
+            out[:, :6], out[:, 6:] = cols, volts
+        else:
+            out[moving[:n], :6] = cols
+            out[moving[n:], 6:] = volts
+        return out
 
     def state(self, t: np.ndarray) -> np.ndarray:
         """The planned state x_ref = [eps, rho, lam, eps_dot, rho_dot, lam_dot] at times t (s):
         shape (n, 6), rad and rad/s."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        eps, lam, inv, moving = self._inverse(t)
-        x = np.zeros((t.size, 6))
-        x[:, 0], x[:, 2], x[:, 3], x[:, 5] = eps[0], lam[0], eps[1], lam[1]
-        if inv is not None:
-            x[moving, 1], x[moving, 4] = inv.rho, inv.rho_dot
-        return x
+        return self._evaluate(t, 0.0)[:, :6]
 
     def voltages(self, t: np.ndarray) -> np.ndarray:
         """The inverse's motor voltages [V_f, V_b] at times t (s), absolute V: shape (n, 2)."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        _, idx = self._rest_index(t)
-        v = self._rest_v[idx].copy()
-        _eps, _lam, inv, moving = self._inverse(t)
-        if inv is not None:
-            v[moving, 0], v[moving, 1] = inv.V_f, inv.V_b
-        return v
+        return self._evaluate(t, 0.0)[:, 6:]
 
     def feedforward(self, t: np.ndarray) -> np.ndarray:
         """u_ff at sample times t (s): the voltages to hold over [t, t + Ts] about the design
         hover voltage u0, V, shape (n, 2) (the inverse at t + lead, minus u0)."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        return self.voltages(t + self.lead) - self.u0
+        return self._evaluate(t, self.lead)[:, 6:] - self.u0
 
     def reference(self, t: np.ndarray) -> np.ndarray:
         """The references the integrators track, [eps_ref, lam_ref] (rad) at times t: (n, 2)."""
@@ -354,7 +377,9 @@ class Trajectory:
 
     def sample(self, t: np.ndarray) -> np.ndarray:
         """All time signals at sample times t (s), columns as SIGNALS: x_ref (6) then u_ff (2)."""
-        return np.hstack([self.state(t), self.feedforward(t)])
+        out = self._evaluate(t, self.lead)
+        out[:, 6:] -= self.u0
+        return out
 
 
 @dataclass
