@@ -171,6 +171,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--runs", type=int, default=100, help="Monte Carlo draws (0: none)")
     ap.add_argument("--seed", type=int, default=MC_SEED)
     ap.add_argument("--cases", default=",".join(CASES), help=f"comma-separated, of {list(CASES)}")
+    ap.add_argument("--mc-cases", default="elev,trav", help="the cases of the Monte Carlo (no wind)")
     ap.add_argument("--controller", choices=("tracking", "absolute", "paper"), default="tracking",
                     help="absolute: the tracking servo with its observer on absolute values (to compare)")
     ap.add_argument("--no-lead", action="store_true", help="feedforward at t_k, not t_k + Ts/2")
@@ -200,7 +201,7 @@ def main(argv: list[str] | None = None) -> None:
         rows.append((case.name, figures(case, simulate(plant, design, tr, case.stop_time, case.wind,
                                                         args.controller), p), {}))
     print(_table("nominal plant", rows))
-    mc_cases = [c for c in ("elev", "trav") if c in plans]
+    mc_cases = [c for c in args.mc_cases.split(",") if c in plans and CASES[c].wind is None]
     if args.runs and mc_cases:
         worst: dict[str, dict[str, float]] = {c: {} for c in mc_cases}
         where: dict[str, dict[str, str]] = {c: {} for c in mc_cases}

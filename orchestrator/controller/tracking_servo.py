@@ -58,18 +58,19 @@ def tracking_servo(model: LinearModel, sample_time: float = DEFAULT_SAMPLE_TIME,
                    observer_poles: Sequence[complex] | None = None, compensation: str = "exact",
                    paper: bool = False, observer_method: str = "place",
                    process_noise: Sequence[float] | None = None) -> TrackingServoDesign:
-    """The deviation servo's design on the linear model about hover (`paper=True`: the paper's
-    weights and observer, to compare)."""
+    """The deviation servo's design on the linear model about hover: LQ gains for `Q`, `R`
+    (default TRACKING_Q, TRACKING_R), the observer by `observer_method` ("place": poles,
+    default TRACKING_OBSERVER_POLES, 1/s; "kalman": `process_noise` as `disturbance_observer`
+    takes it), the compensation mode. `paper=True`: the paper's weights and observer poles, to
+    compare."""
     if paper:
         Q, R, observer_poles = DEFAULT_Q, DEFAULT_R, DEFAULT_OBSERVER_POLES
     servo = lq_servo(model, Q=TRACKING_Q if Q is None else Q, R=TRACKING_R if R is None else R,
                      sample_time=sample_time)
-    if observer_method == "kalman":
-        observer = disturbance_observer(model, sample_time=sample_time, method="kalman",
-                                        process_noise=process_noise)
-    else:
-        poles = TRACKING_OBSERVER_POLES if observer_poles is None else observer_poles
-        observer = disturbance_observer(model, sample_time=sample_time, poles=poles)
+    poles = TRACKING_OBSERVER_POLES if observer_poles is None else observer_poles
+    observer = disturbance_observer(model, sample_time=sample_time, method=observer_method,
+                                    poles=poles if observer_method == "place" else None,
+                                    process_noise=process_noise)
     return TrackingServoDesign(servo, observer, compensation_gain(model, compensation), model.u0, model.V_max)
 
 
