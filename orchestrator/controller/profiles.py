@@ -24,8 +24,6 @@ import numpy as np
 
 #: Coefficients of s(x), lowest power first.
 SMOOTHSTEP = (0, 0, 0, 0, 0, 126, -420, 540, -315, 70)
-#: Peaks of |s^(k)| over [0, 1] for k = 1..4 (rounded up).
-SMOOTHSTEP_PEAKS = (2.4610, 9.3720, 78.751, 622.54)
 DEGREE = 10  # of the pieces of a ramp (the integral of s); a step's pieces have degree 9
 
 Poly = list[Fraction]
