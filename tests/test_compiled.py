@@ -74,6 +74,7 @@ def block_loop(plant: FMUPlant, loop: Loop) -> np.ndarray:
         row[COLUMN["V_f"]:COLUMN["V_f"] + 2] = v
         row[COLUMN["w_d"]:COLUMN["w_d"] + 3] = w
         row[COLUMN["V_f_exc"]:COLUMN["V_f_exc"] + 2] = exc
+        row[COLUMN["elevation_plan"]], row[COLUMN["travel_plan"]] = r  # the servo tracks r itself
         if k < n - 1:
             plant.step(t, Ts, np.r_[v, w])
     return out

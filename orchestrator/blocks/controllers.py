@@ -10,11 +10,14 @@ The master composes a `StateSpaceController` into its affine map (native kernel)
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from ..controller.interface import INPUTS, LinearController
+from ..controller.tracking import Trajectory
+from ..controller.tracking_servo import TrackingServoDesign
 from ..errors import Heli3DoFError
 
 
@@ -48,6 +51,37 @@ class StateSpaceController:
         u = c.C @ self._z + c.D @ v
         self._z = c.A @ self._z + c.B @ v
         return u
+
+
+class TrackingServo:
+    """The tracking servo (`heli3dof.controller.tracking_servo`): its LQ servo, integrators and
+    observer act on the deviation from the planned `trajectory`, whose feedforward is added to
+    the command. The master composes it into its affine map; the plan enters as time signals
+    (`plan_sampler`: per sample the planned state, u_ff, and u_ff of the sample before)."""
+
+    def __init__(self, design: TrackingServoDesign, trajectory: Trajectory) -> None:
+        self.design = design
+        self.trajectory = trajectory
+
+    @property
+    def state(self) -> np.ndarray:
+        return np.zeros(0)
+
+    def reset(self) -> None:
+        """Stateless: the master holds the integrators."""
+
+    def plan_sampler(self) -> Callable[[np.ndarray], np.ndarray]:
+        """times (s, the samples k Ts in order) -> (n, 10): the plan's x_ref (6), u_ff (2) at each,
+        and u_ff at the sample before (2), as `heli3dof.sim.compiled.PLAN_COLUMNS`."""
+        trajectory, ts = self.trajectory, self.design.servo.sample_time
+
+        def sample(times: np.ndarray) -> np.ndarray:
+            if len(times) == 0:
+                return np.zeros((0, 10))
+            both = trajectory.sample(np.concatenate([[times[0] - ts], times]))
+            return np.hstack([both[1:], both[:-1, 6:8]])
+
+        return sample
 
 
 class PythonController:

@@ -19,9 +19,12 @@ DISTURBANCE_INPUTS = ("w_d", "w_p", "w_t")
 DISTURBANCE_TYPES = ("step", "ramp", "gust", "clay")
 REFERENCE_TYPES = ("constant", "steps", "ramp")
 #: [controller] type: the paper's LQ servo, a user's discrete state space, a user's Python object.
-CONTROLLER_TYPES = ("lq-servo", "state-space", "python")
-#: [controller] keys of the LQ servo alone.
+CONTROLLER_TYPES = ("lq-servo", "state-space", "python", "tracking")
+#: [controller] keys of the LQ servo alone (the tracking servo uses them all but the derivative
+#: filter's, which runs only without the observer).
 LQ_SERVO_KEYS = ("method", "Q", "R", "derivative_time_constant", "hold_integrators_on_stop")
+#: [controller] keys of the tracking servo's plan.
+TRACKING_KEYS = ("pitch_limit", "voltage_margin", "stop_margin")
 EXCITATION_INPUTS = ("both", "V_f", "V_b")
 EXCITATION_TYPES = ("step", "steps", "ramp", "chirp", "prbs")
 OUTPUT_FORMATS = ("csv", "mat", "parquet", "json", "png", "svg")
@@ -69,13 +72,17 @@ class ControllerSpec:
     entry: str = ""                         # python: "/abs/path.py:Class" or "module:Class"
     args: Mapping[str, Any] = field(default_factory=dict)  # python: the constructor's keyword arguments
     instance: Any = field(default=None, compare=False, repr=False)  # python: an object given to the API
+    pitch_limit: float = 0.5                # tracking: rad, the plan's |pitch|
+    voltage_margin: float = 10.0            # tracking: V, the plan's voltages within V_max - margin
+    stop_margin: float = 0.05               # tracking: rad, the plan's elevation inside its stops
 
     def ignored_keys(self, data: Mapping[str, Any]) -> list[str]:
         """The LQ servo's keys that the scenario's content `data` sets for another controller."""
         table = data.get("controller", {})
         if self.type == "lq-servo" or not isinstance(table, Mapping):
             return []
-        return [f"controller.{k}" for k in LQ_SERVO_KEYS if k in table]
+        unused = ("derivative_time_constant",) if self.type == "tracking" else LQ_SERVO_KEYS
+        return [f"controller.{k}" for k in unused if k in table]
 
     def describe(self) -> str:
         """Which controller runs, in a few words (summary rows, the printed summary)."""
@@ -86,7 +93,7 @@ class ControllerSpec:
                 return f"python {type(self.instance).__name__}"
             file, _, name = self.entry.rpartition(":")
             return f"python {Path(file).name}:{name}" if file.endswith(".py") else f"python {self.entry}"
-        return "lq-servo"
+        return self.type  # lq-servo, tracking
 
 
 @dataclass(frozen=True)

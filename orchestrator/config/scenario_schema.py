@@ -32,10 +32,12 @@ from ..controller.interface import (
 )
 from ..controller.observer import DEFAULT_OBSERVER_POLES, OBSERVER_METHODS
 from ..controller.servo import DEFAULT_Q, DEFAULT_R, SERVO_METHODS
+from ..controller.tracking import DEFAULT_PITCH_LIMIT, DEFAULT_STOP_MARGIN, DEFAULT_VOLTAGE_MARGIN
+from ..controller.tracking_servo import TRACKING_OBSERVER_POLES, TRACKING_Q, TRACKING_R
 from ..errors import ConfigError
 from ..model.params import ParameterSet, available_sets, load_parameter_set
 from ..model.variables import parameter_names
-from ..sim.loop import PLANT_INPUTS, PLANT_OUTPUTS, SIGNALS
+from ..sim.loop import PLAN_SIGNALS, PLANT_INPUTS, PLANT_OUTPUTS, SIGNALS
 from .keys import BUILTIN_FMUS
 from .scenario import (
     CONTROLLER_TYPES,
@@ -123,7 +125,7 @@ def scenario_from_dict(data: Mapping[str, Any], file: Path | None = None,
     plant = _plant(plant_table, base)
     controller = _controller(top.table("design"), top.table("controller"), plant, plant_table, base,
                              stop_time)
-    observer = _observer(top.table("observer"))
+    observer = _observer(top.table("observer"), controller.type)
     _check_estimates(controller, observer, top, where)
     compensation = _compensation(top.table("compensation"), observer)
     sim = top.table("simulation")
@@ -141,7 +143,7 @@ def scenario_from_dict(data: Mapping[str, Any], file: Path | None = None,
     disturbances = _disturbances(top, controller.sample_time)
     excitations = _excitations(top, controller.sample_time)
     sensor = _sensor(top.table("sensor"))
-    output = _output(top.table("output"), controller.sample_time, stop_time)
+    output = _output(top.table("output"), controller.sample_time, stop_time, controller.type == "tracking")
     top.done()
     return Scenario(name, description, stop_time, plant, controller, observer, compensation, elevation,
                     travel, disturbances, sensor, max_angle, max_rate, output, excitations, file, data)
@@ -263,8 +265,9 @@ def _controller(d: Table, c: Table, plant: PlantSpec, plant_table: Table, here: 
     # the LQ servo's keys are checked with every type (a study may switch the type of a scenario
     # that sets them); another controller ignores them, and its run says so (ignored_keys)
     method = c.string("method", "riccati", choices=SERVO_METHODS)
-    Q = _weights(c, "Q", 8, DEFAULT_Q, definite=False)
-    R = _weights(c, "R", 2, DEFAULT_R, definite=True)
+    tracking = kind == "tracking"
+    Q = _weights(c, "Q", 8, TRACKING_Q if tracking else DEFAULT_Q, definite=False)
+    R = _weights(c, "R", 2, TRACKING_R if tracking else DEFAULT_R, definite=True)
     tau = c.number("derivative_time_constant", 0.01, gt=0.0, unit="s")
     hold = c.boolean("hold_integrators_on_stop", False)
     off = c.number("motors_off_at", math.inf, ge=0.0, unit="s")
@@ -273,9 +276,26 @@ def _controller(d: Table, c: Table, plant: PlantSpec, plant_table: Table, here: 
         linear = _state_space(c, here, ts)
     elif kind == "python":
         entry, args = _python_entry(c, here)
+    limits = _plan_limits(c, design_set) if tracking else {}
     c.done()
     return ControllerSpec(design_set, allow_negative, ts, method, Q, R, tau, hold, off, kind, linear, entry,
-                          args)
+                          args, **limits)
+
+
+def _plan_limits(c: Table, design_set: ParameterSet) -> dict[str, float]:
+    """[controller] type = "tracking": the plan's limits (the planner checks what they leave)."""
+    stop = min(abs(float(design_set["rho_min"])), abs(float(design_set["rho_max"])))
+    pitch = c.number("pitch_limit", DEFAULT_PITCH_LIMIT, gt=0.0, unit="rad")
+    if not pitch < stop:
+        raise c.fail("pitch_limit", pitch, f"a pitch limit > 0 and below the design set's pitch stops "
+                                           f"(+-{stop:.4g} rad)")
+    v_max = float(design_set["V_max"])
+    margin = c.number("voltage_margin", DEFAULT_VOLTAGE_MARGIN, ge=0.0, unit="V")
+    if not margin < v_max - design_set.u0:
+        raise c.fail("voltage_margin", margin, f"a margin >= 0 V that leaves the plan more than the hover "
+                                               f"voltage: < V_max - u0 = {v_max - design_set.u0:.4g} V")
+    stop_margin = c.number("stop_margin", DEFAULT_STOP_MARGIN, ge=0.0, unit="rad")
+    return {"pitch_limit": pitch, "voltage_margin": margin, "stop_margin": stop_margin}
 
 
 #: [controller] keys of a state space given inline; `file` names a .npz or .mat file instead.
@@ -353,10 +373,10 @@ def _check_estimates(c: ControllerSpec, o: ObserverSpec, top: Table, where: Any)
                                                  "observer.enabled = false (the estimates come from it)")
 
 
-def _poles(t: Table) -> tuple[complex, ...]:
+def _poles(t: Table, default: tuple[float, ...] = DEFAULT_OBSERVER_POLES) -> tuple[complex, ...]:
     allowed = ("7 poles (1/s) with negative real parts: numbers, or [re, im] pairs for complex ones "
                "(each with its conjugate)")
-    v = t.raw("poles", list(DEFAULT_OBSERVER_POLES), allowed)
+    v = t.raw("poles", list(default), allowed)
     if not isinstance(v, list) or len(v) != 7:
         raise t.fail("poles", v, allowed)
     poles: list[complex] = []
@@ -373,10 +393,14 @@ def _poles(t: Table) -> tuple[complex, ...]:
     return tuple(poles)
 
 
-def _observer(t: Table) -> ObserverSpec:
+def _observer(t: Table, controller: str = "lq-servo") -> ObserverSpec:
     enabled = t.boolean("enabled", True)
+    if controller == "tracking" and not enabled:
+        raise t.fail("enabled", enabled, "true with controller.type = 'tracking' (its feedback acts on the "
+                                         "observer's estimate of the deviation from the plan)")
     method = t.string("method", "place", choices=OBSERVER_METHODS)
-    poles: tuple[complex, ...] = tuple(complex(p) for p in DEFAULT_OBSERVER_POLES)
+    default_poles = TRACKING_OBSERVER_POLES if controller == "tracking" else DEFAULT_OBSERVER_POLES
+    poles: tuple[complex, ...] = tuple(complex(p) for p in default_poles)
     process = measurement = None
     for key in ("poles", "process_noise", "measurement_noise"):
         applies = "place" if key == "poles" else "kalman"
@@ -386,7 +410,7 @@ def _observer(t: Table) -> ObserverSpec:
             raise t.fail(key, t.data[key], f"no '{key}' with observer.method = '{method}': it applies to "
                                           f"method = '{applies}' only ({other})")
     if method == "place":
-        poles = _poles(t)
+        poles = _poles(t, default_poles)
     else:
         if t.has("process_noise"):
             process = t.numbers("process_noise", length=4, ge=0.0)
@@ -559,7 +583,8 @@ def _sensor(t: Table) -> SensorSpec:
     return SensorSpec(quantise, (counts[0], counts[1], counts[2]), noise, seed)
 
 
-def _output(t: Table, sample_time: float, stop_time: float) -> OutputSpec:
+def _output(t: Table, sample_time: float, stop_time: float, plan: bool = False) -> OutputSpec:
+    """[output]; `plan`: "all" signals include the plan's (PLAN_SIGNALS: the tracking servo)."""
     allowed = "a list of formats from " + ", ".join(f"'{f}'" for f in OUTPUT_FORMATS)
     formats = t.raw("formats", list(DEFAULT_FORMATS), allowed)
     if not isinstance(formats, list) or not all(isinstance(f, str) and f in OUTPUT_FORMATS for f in formats):
@@ -567,7 +592,7 @@ def _output(t: Table, sample_time: float, stop_time: float) -> OutputSpec:
     allowed = "'all' or a list of signal names from " + ", ".join(SIGNALS)
     signals = t.raw("signals", "all", allowed)
     if signals == "all":
-        names = tuple(SIGNALS)
+        names = tuple(n for n in SIGNALS if plan or n not in PLAN_SIGNALS)
     elif isinstance(signals, list) and all(isinstance(s, str) and s in SIGNALS for s in signals):
         names = ("time", *(s for s in dict.fromkeys(signals) if s != "time"))
     else:

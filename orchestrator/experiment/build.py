@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from ..blocks.control import Compensator, DisturbanceObserver, LQServo, Saturation
-from ..blocks.controllers import PythonController, StateSpaceController
+from ..blocks.controllers import PythonController, StateSpaceController, TrackingServo
 from ..blocks.signals import (
     PRBS,
     Chirp,
@@ -23,9 +23,12 @@ from ..blocks.signals import (
     Sum,
 )
 from ..config.scenario import DISTURBANCE_INPUTS, Scenario, SignalSpec
+from ..controller.compensation import compensation_gain
 from ..controller.design import Design
 from ..controller.observer import disturbance_observer
 from ..controller.servo import lq_servo
+from ..controller.tracking import Command, Trajectory, plan
+from ..controller.tracking_servo import TrackingServoDesign
 from ..errors import ConfigError, DesignError
 from ..model.linear import linear_model
 from ..model.params import ParameterSet
@@ -64,7 +67,8 @@ def signal(spec: SignalSpec, stop_time: float, plant: ParameterSet | None = None
 
 def scenario_design(scenario: Scenario) -> Design:
     """The scenario's design: its design set (with overrides), Q, R, sample time, method and
-    observer (designed even when `observer.enabled = false`, for reports)."""
+    observer (designed even when `observer.enabled = false`, for reports). For the tracking
+    servo these are the gains of its deviation servo and observer (`tracking_servo`)."""
     c, o = scenario.controller, scenario.observer
     try:
         model = linear_model(c.design_parameters, allow_negative_hover=c.allow_negative_hover)
@@ -117,7 +121,8 @@ def build_loop(scenario: Scenario) -> Loop:
         motors_off_at=c.motors_off_at)
 
 
-def controller_block(scenario: Scenario, d: Design) -> LQServo | StateSpaceController | PythonController:
+def controller_block(scenario: Scenario,
+                     d: Design) -> LQServo | StateSpaceController | PythonController | TrackingServo:
     """The scenario's controller: the LQ servo of the design, the state space, or the Python
     object (the one given to the API, or a new instance of `controller.entry` with its `args`:
     this imports and runs the user's code)."""
@@ -125,6 +130,10 @@ def controller_block(scenario: Scenario, d: Design) -> LQServo | StateSpaceContr
     if c.type == "state-space":
         assert c.linear is not None
         return StateSpaceController(c.linear)
+    if c.type == "tracking":
+        gain = compensation_gain(d.model, d.compensation)
+        design = TrackingServoDesign(d.servo, d.observer, gain, d.model.u0, d.model.V_max)
+        return TrackingServo(design, tracking_plan(scenario))
     if c.type == "python":
         from ..errors import Heli3DoFError
         from .entry import build_instance
@@ -136,6 +145,32 @@ def controller_block(scenario: Scenario, d: Design) -> LQServo | StateSpaceContr
         except Heli3DoFError as exc:
             raise ConfigError(where, "controller.entry", c.entry or type(obj).__name__, str(exc)) from None
     return LQServo(d.servo, derivative_time_constant=c.derivative_time_constant)
+
+
+def command(spec: SignalSpec, stop_time: float) -> Command:
+    """A reference signal as the planner's command (a ramp without a stop ends with the run)."""
+    if spec.type == "constant":
+        cmd = Command.constant(spec.value)
+    elif spec.type == "steps":
+        cmd = Command.steps(spec.times, spec.values, spec.initial)
+    else:
+        stop = spec.stop if math.isfinite(spec.stop) else max(stop_time, spec.start + 1.0)
+        cmd = Command.ramp(spec.start, stop, spec.slope, spec.initial)
+    return cmd.rate_limited(spec.rate_limit) if spec.rate_limit is not None else cmd
+
+
+def tracking_plan(scenario: Scenario) -> Trajectory:
+    """The tracking servo's trajectory for the scenario's references, on its design set, within
+    its limits; targets on encoder codes when the encoders quantise (`tracking.plan`)."""
+    c, s = scenario.controller, scenario.sensor
+    grid = (2.0 * math.pi / s.counts[0], 2.0 * math.pi / s.counts[2]) if s.quantise else None
+    try:
+        return plan(c.design_parameters, command(scenario.elevation, scenario.stop_time),
+                    command(scenario.travel, scenario.stop_time), scenario.stop_time,
+                    pitch_limit=c.pitch_limit, voltage_margin=c.voltage_margin, stop_margin=c.stop_margin,
+                    sample_time=c.sample_time, grid=grid)
+    except DesignError as exc:
+        raise DesignError(f"{scenario.file or scenario.name}: the tracking servo's plan: {exc}") from None
 
 
 def _hold_below(scenario: Scenario) -> float:

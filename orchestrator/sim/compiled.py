@@ -8,8 +8,11 @@ so that a sample costs one matrix product, whatever the number of runs advanced 
 
 Per run the master keeps a working row `w` with these columns (see `Layout`)::
 
-    y(6) | counts(3) | xc(nc) | g(ng) | one | V(2) | dist(3) | r(2) | exc(2) | xc'(nc) | g'(ng) | cmd(2)
-    \\_ plant outputs  \\__________________ s: input of F __________________/   \\________ F s _________/
+    y(6) | counts(3) | xc(nc) | g(ng) | one | V(2) | dist(3) | r(2) | exc(2) | plan(nplan) |
+    \\_ plant outputs  \\______________________ s: input of F _____________________________/
+
+        | xc'(nc) | g'(ng) | cmd(2)
+          \\______ F s ________/
 
 - `counts`: encoder readings `floor((y + noise + q/2) / q)` (or the angles themselves without
   quantisation, `q = 1`);
@@ -20,8 +23,11 @@ Per run the master keeps a working row `w` with these columns (see `Layout`)::
   own); `one`: a constant 1 (carries u0);
 - `V`: the voltages applied (after the limit); `dist`: `[w_d, w_p, w_t]`; `r`: references;
 - `exc`: the scenario's voltage excitation `[V_f, V_b]`, added to `cmd` as it is (identity
-  columns of F; nothing else reads them). `dist`, `r`, `exc` are the exogenous block, known in
-  advance and copied in with one assignment per sample;
+  columns of F; nothing else reads them);
+- `plan`: the tracking servo's planned trajectory and feedforward (PLAN_COLUMNS; none for the
+  other controllers). `dist`, `r`, `exc`, `plan` are the exogenous block, known in advance and
+  copied in with one assignment per sample (`r` is the reference *command*: the tracking servo
+  tracks its plan, the figures measure against the command);
 - `xc'`, `g'`: the next state; `cmd`: motor voltages before the limit (for a Python controller:
   without its output, which the master adds after calling it).
 
@@ -39,7 +45,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..blocks.control import LQServo
-from ..blocks.controllers import PythonController, StateSpaceController
+from ..blocks.controllers import PythonController, StateSpaceController, TrackingServo
 from ..controller.interface import ESTIMATE_INPUTS, INPUTS
 
 if TYPE_CHECKING:
@@ -53,6 +59,7 @@ class Layout:
 
     nc: int
     ng: int = 2
+    nplan: int = 0  # the tracking servo's plan (PLAN_COLUMNS) after exc; 0 for every other controller
 
     y: int = 0
     counts: int = 6
@@ -86,14 +93,23 @@ class Layout:
         return self.r + 2
 
     @property
+    def plan(self) -> int:
+        return self.exc + 2
+
+    @property
+    def nexo(self) -> int:
+        """Width of the exogenous block [dist, r, exc, plan]."""
+        return 7 + self.nplan
+
+    @property
     def s(self) -> slice:
-        """Input of F: counts through exc."""
-        return slice(self.counts, self.exc + 2)
+        """Input of F: counts through the exogenous block."""
+        return slice(self.counts, self.plan + self.nplan)
 
     @property
     def out(self) -> int:
         """Start of F's output [xc', g', cmd]."""
-        return self.exc + 2
+        return self.plan + self.nplan
 
     @property
     def cmd(self) -> int:
@@ -127,16 +143,53 @@ class CompiledLoop:
         return (self.layout.nc, self.layout.ng, self.kind, self.quantised, bool(np.any(self.noise_std > 0)))
 
 
-#: What a loop's controller compiles to: the LQ servo and a state space into F entirely; a
-#: Python controller's F gives the observer and the command without the controller's output.
-KINDS = {LQServo: "lq-servo", StateSpaceController: "state-space", PythonController: "python"}
+#: What a loop's controller compiles to: the LQ servo, a state space and the tracking servo into F
+#: entirely; a Python controller's F gives the observer and the command without its output.
+KINDS = {LQServo: "lq-servo", StateSpaceController: "state-space", PythonController: "python",
+         TrackingServo: "tracking"}
+#: The tracking servo's plan in the exogenous block (`TrackingServo.plan_sampler`): the planned
+#: state (rad, rad/s), the feedforward u_ff at t_k and at t_(k-1) (V about u0).
+PLAN_COLUMNS = ("r_eps", "r_rho", "r_lam", "r_eps_dot", "r_rho_dot", "r_lam_dot", "u_ff_f", "u_ff_b",
+                "u_ff_f_prev", "u_ff_b_prev")
 
 
 def compile_loop(loop: Loop) -> CompiledLoop:
     """Compose the loop's blocks (controller, observer or derivative filter, compensator) into F."""
     if isinstance(loop.controller, LQServo):
         return _compile_lq_servo(loop)
+    if isinstance(loop.controller, TrackingServo):
+        return _compile_tracking(loop)
     return _compile_user(loop)
+
+
+def _compile_tracking(loop: Loop) -> CompiledLoop:
+    """F of the tracking servo: its own map (`tracking_servo.affine_map`, over MAP_INPUTS) placed
+    in the working row, the measured angles as counts q, plus the excitation."""
+    from ..controller.tracking_servo import MAP_INPUTS, affine_map
+
+    ctrl = loop.controller
+    assert isinstance(ctrl, TrackingServo) and loop.observer is not None
+    sensor = loop.sensor
+    quantised = all(q > 0 for q in sensor.q)
+    q = np.array(sensor.q if quantised else (1.0, 1.0, 1.0))
+    L = Layout(7, 2, len(PLAN_COLUMNS))
+    s0 = L.counts
+    M = affine_map(ctrl.design)
+    F = np.zeros((M.shape[0], L.out - s0))
+    where = {"y_eps": L.counts, "y_rho": L.counts + 1, "y_lam": L.counts + 2, "g_eps": L.g, "g_lam": L.g + 1,
+             "V_f": L.V, "V_b": L.V + 1, "one": L.one,
+             **{f"xc_{i}": L.xc + i for i in range(7)},
+             **{name: L.plan + PLAN_COLUMNS.index(name) for name in PLAN_COLUMNS if name in MAP_INPUTS}}
+    for j, name in enumerate(MAP_INPUTS):
+        F[:, where[name] - s0] = M[:, j] * (q[j] if j < 3 else 1.0)  # measured angle = counts q
+    F[9:11, L.exc - s0:L.exc - s0 + 2] += np.eye(2)  # + the excitation, before the limit
+    prior = np.linalg.solve(ctrl.design.observer.Phi_d, loop.observer.state.copy())
+    x0 = np.concatenate([prior, np.zeros(2)])
+    return CompiledLoop(
+        layout=L, kind="tracking", F=F, q=q, quantised=quantised, v_max=float(loop.saturation.v_max),
+        u0=ctrl.design.u0, compensation_gain=ctrl.design.compensation_gain,
+        noise_std=np.asarray(sensor.noise_std, dtype=float), seed=sensor.seed, observer=True,
+        derivative_a=0.0, x0=x0)
 
 
 def _compile_lq_servo(loop: Loop) -> CompiledLoop:
@@ -153,7 +206,7 @@ def _compile_lq_servo(loop: Loop) -> CompiledLoop:
     nc = 7 if observer else 6
     L = Layout(nc)
     s0 = L.counts  # F's columns are working-row columns minus s0
-    cols = L.exc + 2 - s0
+    cols = L.out - s0
     F = np.zeros((nc + 4, cols))
     c = slice(L.counts - s0, L.counts - s0 + 3)
     xc = slice(L.xc - s0, L.xc - s0 + nc)
@@ -221,7 +274,7 @@ def _compile_user(loop: Loop) -> CompiledLoop:
     nc, nz = (7 if observer else 0), (linear.states if linear is not None else 0)
     L = Layout(nc, nz)
     s0 = L.counts
-    F = np.zeros((nc + nz + 2, L.exc + 2 - s0))
+    F = np.zeros((nc + nz + 2, L.out - s0))
     rows_x, rows_z, rows_cmd = slice(0, nc), slice(nc, nc + nz), slice(nc + nz, nc + nz + 2)
     gain, x0 = 0.0, np.zeros(nc + nz)
     if observer:
@@ -256,7 +309,7 @@ def _compile_user(loop: Loop) -> CompiledLoop:
 def _input_row(name: str, L: Layout, q: np.ndarray, estimate: np.ndarray) -> np.ndarray:
     """A controller input as a row over s: a reference, a measured angle (counts q), or the new
     estimate (its row of F; `estimate` holds the observer's rows)."""
-    row = np.zeros(L.exc + 2 - L.counts)
+    row = np.zeros(L.out - L.counts)
     i = INPUTS.index(name)
     if i < 2:
         row[L.r - L.counts + i] = 1.0

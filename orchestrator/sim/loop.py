@@ -11,7 +11,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..blocks.control import Compensator, DisturbanceObserver, LQServo, Saturation
-from ..blocks.controllers import PythonController, StateSpaceController
+from ..blocks.controllers import PythonController, StateSpaceController, TrackingServo
 from ..blocks.signals import Reference, Sensor, Signal
 from ..errors import Heli3DoFError
 
@@ -34,7 +34,13 @@ SIGNALS: dict[str, str] = {
     "w_d": "N.m", "w_p": "N.m", "w_t": "N.m",  # applied disturbance torques
     # added last, so that the columns before keep their indices:
     "V_f_exc": "V", "V_b_exc": "V",           # voltage excitation (part of V_f_cmd, V_b_cmd)
+    # what the controller tracks: the tracking servo's planned trajectory and feedforward (part of
+    # u_f, u_b); for the other controllers the reference itself, no pitch, no feedforward
+    "elevation_plan": "rad", "pitch_plan": "rad", "travel_plan": "rad", "u_ff_f": "V", "u_ff_b": "V",
 }
+#: The signals of the plan, recorded by every run but written to files only for the tracking
+#: servo's (`output.signals = "all"`).
+PLAN_SIGNALS = ("elevation_plan", "pitch_plan", "travel_plan", "u_ff_f", "u_ff_b")
 COLUMN = {name: i for i, name in enumerate(SIGNALS)}
 
 
@@ -62,7 +68,7 @@ class Loop:
     sample_time: float                 # s
     stop_time: float                   # s
     u0: float                          # V, hover voltage of the design model
-    controller: LQServo | StateSpaceController | PythonController
+    controller: LQServo | StateSpaceController | PythonController | TrackingServo
     observer: DisturbanceObserver | None
     compensator: Compensator
     saturation: Saturation

@@ -28,9 +28,9 @@ from typing import Any
 import numpy as np
 
 from ..blocks.control import Compensator, DisturbanceObserver, LQServo, Saturation
-from ..blocks.controllers import ControllerError, PythonController, StateSpaceController
+from ..blocks.controllers import ControllerError, PythonController, StateSpaceController, TrackingServo
 from ..blocks.signals import Reference, Sensor
-from .compiled import CompiledLoop, compile_loop, input_columns, noise_block
+from .compiled import PLAN_COLUMNS, CompiledLoop, compile_loop, input_columns, noise_block
 from .loop import COLUMN, EXCITATION_INPUTS, PLANT_INPUTS, SIGNALS, Loop, Plant, PlantError, Result
 from .recorder import MemoryRecorder, Recorder
 
@@ -119,7 +119,7 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
     chunk = min(chunk, n)
     rows = np.zeros((R, chunk, L.width))
     signals = np.empty((chunk, len(SIGNALS)))  # one run's chunk as SIGNALS, reused
-    exo = np.zeros((chunk, R, 7))
+    exo = np.zeros((chunk, R, L.nexo))
     ended = state.ended
     observer, zeros = compiled[0].observer if R else False, np.zeros(chunk)
     wants = [getattr(r, "wants_samples", True) for r in recorders]
@@ -181,7 +181,8 @@ def _kernel_refusal(plants: Sequence[Plant], loops: Sequence[Loop],
     (a new one may), and the FMU plants. A change to a shipped block's behaviour that shows in
     none of them must add its own refusal here."""
 
-    known = {"controller": (LQServo, StateSpaceController), "observer": (DisturbanceObserver, type(None)),
+    known = {"controller": (LQServo, StateSpaceController, TrackingServo),
+             "observer": (DisturbanceObserver, type(None)),
              "compensator": (Compensator,), "saturation": (Saturation,), "sensor": (Sensor,),
              "reference": (Reference,)}
     fields = set(Loop.__dataclass_fields__)
@@ -288,7 +289,7 @@ def _run_native(state: _State, recorders: Sequence[Recorder], record_every: int,
         copied = [i for i in range(R) if wants[i]]  # runs that may need a scratch chunk
         chunk = int(min(CHUNK_MAX, max(CHUNK_MIN, CHUNK_BYTES // (8 * N_SIGNALS * max(1, len(copied))))))
         chunk = min(chunk, n)
-        exo = np.zeros((len(exo_source.sources), chunk, 7))
+        exo = np.zeros((len(exo_source.sources), chunk, c.layout.nexo))
         scratch: dict[int, np.ndarray] = {}
         ended, dest = state.ended, kernel.dest
         for k0 in range(0, n, chunk):
@@ -337,7 +338,7 @@ def _python_engine(state: _State) -> Engine:
     Y3, C, XG = per_run(W[:, L.y:L.y + 3]), per_run(W[:, L.counts:L.counts + 3]), per_run(W[:, L.xc:L.one])
     S, OUT = per_run(W[:, L.s]), per_run(W[:, L.out:L.width])
     XG_next, CMD = per_run(W[:, L.out:L.cmd]), per_run(W[:, L.cmd:L.cmd + 2])
-    V, EXO = per_run(W[:, L.V:L.V + 2]), per_run(W[:, L.dist:L.exc + 2])
+    V, EXO = per_run(W[:, L.V:L.V + 2]), per_run(W[:, L.dist:L.dist + L.nexo])
     # F s as the elementwise products summed along each row (numpy's pairwise sum, which the
     # kernel reproduces; a BLAS product would round differently with the number of runs)
     F = per_run(state.F)
@@ -453,9 +454,10 @@ def _python(loop: Loop) -> PythonController:
 
 
 class _Exogenous:
-    """The signals known in advance, per sample and run: [w_d, w_p, w_t, r_eps, r_lam, exc_f, exc_b],
-    sampled chunk by chunk (`Signal.sampler`), once per distinct set of signals (`index`: each
-    run's; runs whose signals pickle alike share it)."""
+    """The signals known in advance, per sample and run: [w_d, w_p, w_t, r_eps, r_lam, exc_f, exc_b]
+    and the tracking servo's plan (`TrackingServo.plan_sampler`), sampled chunk by chunk
+    (`Signal.sampler`), once per distinct set of signals (`index`: each run's; runs whose signals
+    pickle alike share it)."""
 
     def __init__(self, loops: Sequence[Loop]) -> None:
         self.sources: list[list[tuple[int | slice, Any]]] = []
@@ -463,7 +465,8 @@ class _Exogenous:
         seen: dict[object, int] = {}
         for r, loop in enumerate(loops):
             try:
-                key: object = pickle.dumps((loop.disturbances, loop.reference, loop.excitation))
+                plan = loop.controller.trajectory if isinstance(loop.controller, TrackingServo) else None
+                key: object = pickle.dumps((loop.disturbances, loop.reference, loop.excitation, plan))
             except Exception:  # a signal that does not pickle is its run's alone
                 key = ("run", r)
             if key not in seen:
@@ -479,10 +482,12 @@ class _Exogenous:
         run.append((slice(3, 5), loop.reference.sampler()))
         for name, signal in loop.excitation.items():
             run.append((5 + EXCITATION_INPUTS.index(name), signal.sampler()))
+        if isinstance(loop.controller, TrackingServo):
+            run.append((slice(7, 7 + len(PLAN_COLUMNS)), loop.controller.plan_sampler()))
         return run
 
     def fill_sources(self, exo: np.ndarray, k0: int, count: int, Ts: float) -> None:
-        """exo (sources x capacity x 7) <- samples k0 ... k0 + count - 1 of every source."""
+        """exo (sources x capacity x nexo) <- samples k0 ... k0 + count - 1 of every source."""
         times = np.arange(k0, k0 + count) * Ts
         exo[:, :count] = 0.0
         for i, run in enumerate(self.sources):
@@ -490,8 +495,8 @@ class _Exogenous:
                 exo[i, :count, column] = sampler(times)
 
     def fill(self, exo: np.ndarray, k0: int, count: int, Ts: float) -> None:
-        """exo (capacity x runs x 7) <- samples k0 ... k0 + count - 1 of every run."""
-        sources = np.zeros((len(self.sources), count, 7))
+        """exo (capacity x runs x nexo) <- samples k0 ... k0 + count - 1 of every run."""
+        sources = np.zeros((len(self.sources), count, exo.shape[2]))
         self.fill_sources(sources, k0, count, Ts)
         exo[:count] = sources[self.index].swapaxes(0, 1)
 
@@ -548,9 +553,12 @@ def _signals(rows: np.ndarray, times: np.ndarray, c: CompiledLoop,
     into `out` (len(rows) x len(SIGNALS)) when given."""
     L = c.layout
     est = list(range(L.xc, L.xc + 7)) if c.observer else [L.one] * 7
+    # what the controller tracks: its plan [eps, rho, lam] and feedforward, or the reference
+    plan = ([L.plan, L.plan + 1, L.plan + 2, L.plan + 6, L.plan + 7] if L.nplan
+            else [L.r, L.one, L.r + 1, L.one, L.one])
     source = ([L.one, *range(L.y, L.y + 6), *range(L.counts, L.counts + 3), L.r, L.r + 1, *est,
                L.cmd, L.cmd + 1, L.one, L.cmd, L.cmd + 1, L.V, L.V + 1, L.dist, L.dist + 1, L.dist + 2,
-               L.exc, L.exc + 1])
+               L.exc, L.exc + 1, *plan])
     out = rows[:, source] if out is None else np.take(rows, source, axis=1, out=out)
     out[:, COLUMN["time"]] = times
     meas = slice(COLUMN["elevation_meas"], COLUMN["elevation_meas"] + 3)
@@ -560,6 +568,10 @@ def _signals(rows: np.ndarray, times: np.ndarray, c: CompiledLoop,
     else:
         out[:, COLUMN["elevation_est"]:COLUMN["w_d_est"] + 1] = 0.0
         comp = np.zeros(len(rows))
+    if L.nplan:  # the estimates are of the deviations from the plan
+        out[:, COLUMN["elevation_est"]:COLUMN["travel_rate_est"] + 1] += rows[:, L.plan:L.plan + 6]
+    else:
+        out[:, [COLUMN["pitch_plan"], COLUMN["u_ff_f"], COLUMN["u_ff_b"]]] = 0.0
     out[:, COLUMN["u_f"]] -= c.u0 + comp + out[:, COLUMN["V_f_exc"]]
     out[:, COLUMN["u_b"]] -= c.u0 + comp + out[:, COLUMN["V_b_exc"]]
     out[:, COLUMN["V_comp"]] = comp

@@ -143,7 +143,7 @@ class HeliKernel(ctypes.Structure):
 
     _fields_ = [(name, ctypes.c_size_t) for name in
                 ("runs", "width", "s0", "ns", "out0", "nout", "xc", "nxg", "ng", "y", "counts", "v", "cmd",
-                 "exo")]
+                 "exo", "nexo", "nplan")]
     _fields_ += [("quantised", ctypes.c_int), ("observer", ctypes.c_int), ("h", ctypes.c_double),
                  ("n", ctypes.c_long), ("every", ctypes.c_long)]
     _fields_ += [(name, ctypes.c_void_p) for name in
@@ -152,7 +152,7 @@ class HeliKernel(ctypes.Structure):
 
 
 MAX_COLUMNS = 128  # kernel.c: the widest input of the affine map
-N_SIGNALS = 31     # kernel.c: the columns of heli3dof.sim.loop.SIGNALS it records
+N_SIGNALS = 36     # kernel.c: the columns of heli3dof.sim.loop.SIGNALS it records
 
 
 class Kernel:
@@ -199,6 +199,7 @@ class Kernel:
             m.tail, m.tail_capacity = self.tails[r].ctypes.data, self.tails.shape[1]
         k = HeliKernel(runs=runs, width=width, s0=L.counts, ns=ns, out0=L.out, nout=nout, xc=L.xc,
                        nxg=L.nc + L.ng, ng=L.ng, y=L.y, counts=L.counts, v=L.V, cmd=L.cmd, exo=L.dist,
+                       nexo=L.nexo, nplan=L.nplan,
                        quantised=int(quantised), observer=int(observer), h=h, n=n, every=max(1, int(every)),
                        plants=ctypes.addressof(self._instances), metrics=ctypes.addressof(self.metrics),
                        **{name: a.ctypes.data for name, a in arrays.items()})
@@ -210,7 +211,7 @@ class Kernel:
 
     def run(self, k0: int, count: int, exo: np.ndarray, offset: np.ndarray, offset_stride: int) -> int:
         """Samples k0 ... k0 + count - 1 (see kernel.c); the number done (< count: all runs ended).
-        `exo` (sources x capacity x 7, capacity >= count) and `offset` (3 per run, `offset_stride`
+        `exo` (sources x capacity x layout.nexo, capacity >= count) and `offset` (3 per run, `offset_stride`
         doubles per sample) must be C-contiguous float64; run r's samples go to `dest[r]` (the
         address of rows of N_SIGNALS doubles, or 0)."""
         for a in (exo, offset):

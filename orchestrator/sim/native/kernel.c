@@ -4,7 +4,7 @@
  *
  *   check the plant outputs (finite, within the limits), else the run has diverged;
  *   counts = floor((y + offset) / q)           (the encoder; y itself without quantisation)
- *   exogenous block <- this sample's [w_d, w_p, w_t, r_eps, r_lam, exc_f, exc_b]
+ *   exogenous block <- this sample's [w_d, w_p, w_t, r_eps, r_lam, exc_f, exc_b, plan...]
  *   [xc', g', cmd] = F s                        (the compiled affine map, orchestrator/sim/compiled.py)
  *   g' <- g while the measured elevation is at or below hold_below (conditional integration)
  *   xc, g <- xc', g';  V = clip(cmd, -V_max, V_max), or 0 from the sample off_sample on (motors cut)
@@ -26,7 +26,7 @@
 
 #include "lockstep.h"
 
-enum { N_EXO = 7, N_SIGNALS = 31 };  /* F has at most 128 columns (native.MAX_COLUMNS) */
+enum { N_SIGNALS = 36 };  /* F has at most 128 columns (native.MAX_COLUMNS) */
 
 static const double SETTLING_FRACTION = 0.02, SETTLING_BAND = 2e-3;  /* heli3dof.sim.metrics */
 
@@ -59,7 +59,8 @@ typedef struct {
     size_t xc, nxg, ng;         /* controller state and integrators: [xc, xc + nxg) <- [out0, ...);
                                  * the last ng of them are the integrators (g) */
     size_t y, counts, v, cmd;   /* outputs (6), counts (3), applied voltages (2), commands (2) */
-    size_t exo;                 /* the exogenous block (N_EXO columns) */
+    size_t exo, nexo, nplan;    /* the exogenous block (nexo columns: [w_d, w_p, w_t, r_eps, r_lam,
+                                 * exc_f, exc_b] and the tracking servo's plan, nplan of them) */
     int quantised, observer;
     double h;                   /* s */
     long n;                     /* samples of a run, t_0 ... t_{n-1} */
@@ -184,6 +185,21 @@ static void record(const HeliKernel *k, size_t r, const double *w, double t, dou
     for (size_t i = 0; i < 3; i++) out[26 + i] = w[k->exo + i];  /* w_d, w_p, w_t */
     out[29] = w[k->exo + 5];
     out[30] = w[k->exo + 6];
+    if (k->nplan) {  /* the plan (compiled.PLAN_COLUMNS); the estimates are of its deviations */
+        const double *p = w + k->exo + 7;
+        for (size_t i = 0; i < 6; i++) out[12 + i] = w[k->xc + i] + p[i];
+        out[31] = p[0];
+        out[32] = p[1];
+        out[33] = p[2];
+        out[34] = p[6];
+        out[35] = p[7];
+    } else {  /* what the other controllers track: the reference */
+        out[31] = w[k->exo + 3];
+        out[32] = 0.0;
+        out[33] = w[k->exo + 4];
+        out[34] = 0.0;
+        out[35] = 0.0;
+    }
 }
 
 /* One sample of run r: 0 when it goes on, else it has ended (status set). `out`: where the sample's
@@ -205,7 +221,7 @@ static int sample(const HeliKernel *k, size_t r, long kg, const double *exo, con
         double y = w[k->y + (size_t)i];
         w[k->counts + (size_t)i] = k->quantised ? floor((y + offset[i]) / q[i]) : y;
     }
-    for (int i = 0; i < N_EXO; i++) w[k->exo + (size_t)i] = exo[i];
+    for (size_t i = 0; i < k->nexo; i++) w[k->exo + i] = exo[i];
     const double *F = k->F + r * k->nout * k->ns;
     const double *s = w + k->s0;
     for (size_t m = 0; m < k->nout; m++) w[k->out0 + m] = pairwise_dot(F + m * k->ns, s, k->ns);
@@ -233,7 +249,7 @@ static int sample(const HeliKernel *k, size_t r, long kg, const double *exo, con
 }
 
 /* Samples k0 ... k0 + count - 1 of every run still going, run after run. `exo`: blocks of
- * exo_capacity x N_EXO values, one per distinct set of time signals (run r reads block
+ * exo_capacity x nexo values, one per distinct set of time signals (run r reads block
  * source[r]); `offset`: the sensor's offset (half a count plus noise) of run r at chunk sample i
  * is offset[i * offset_stride + 3 r]; `dest[r]`: where run r's samples go as rows of the N_SIGNALS
  * columns of SIGNALS (chunk sample i at dest[r] + i * N_SIGNALS), or NULL. Returns the number of
@@ -246,7 +262,7 @@ long heli_kernel_run(const HeliKernel *k, long k0, long count, const double *exo
         long i = 0;
         for (; i < count && k->ended[r] >= k->n; i++) {
             double *out = dest[r] ? dest[r] + (size_t)i * N_SIGNALS : NULL;
-            sample(k, r, k0 + i, exo + ((size_t)(k->source[r] * exo_capacity + i)) * N_EXO,
+            sample(k, r, k0 + i, exo + ((size_t)(k->source[r] * exo_capacity + i)) * k->nexo,
                    offset + (size_t)(i * offset_stride) + 3 * r, out);
         }
         if (k->metrics[r].failed) return -1;
