@@ -30,12 +30,13 @@ def _build_fmu(args: argparse.Namespace) -> None:
     if args.platforms:
         requested = [name for item in args.platforms for name in item.split(",") if name]
     platforms, skipped = select(requested)
-    for name, reason in skipped.items():
-        print(f"skipped {name}: {reason}", file=sys.stderr)
     out = Path(args.out) if args.out else Path("build/fmu").resolve()
     for path in build_fmus(out, platforms=platforms).values():
         print(path)
+    # after the build: a failed build's error stays the one line it is (main)
     print(f"binaries for {', '.join(p.name for p in platforms)}", file=sys.stderr)
+    for name, reason in skipped.items():
+        print(f"skipped {name}: {reason}", file=sys.stderr)
 
 
 def _info(args: argparse.Namespace) -> None:

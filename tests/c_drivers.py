@@ -25,8 +25,6 @@ VALGRIND = ["valgrind", "--leak-check=full", "--errors-for-leak-kinds=definite,i
 SANITIZER_ENV = {"ASAN_OPTIONS": "detect_leaks=1:halt_on_error=1:abort_on_error=0",
                  "UBSAN_OPTIONS": "halt_on_error=1:print_stacktrace=1"}
 
-needs_valgrind = pytest.mark.skipif(shutil.which("valgrind") is None,
-                                    reason="valgrind is not installed (apt-get install valgrind)")
 
 
 class Target:

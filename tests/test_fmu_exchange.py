@@ -21,6 +21,8 @@ from fmpy.build import build_platform_binary
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 
+from .tools import need_program
+
 NAMES = ["elevation", "pitch", "travel", "elevation_rate", "pitch_rate", "travel_rate"]
 NOMINAL_U0 = 4.2038567  # paper Eq. (2) with the nominal set: (1.44*0.66 - 1.92*0.46)*9.81 / (2*0.1188*0.66)
 ASYMMETRY = 0.05        # V: front up, back down, so that pitch and then travel move
@@ -225,9 +227,7 @@ def test_rebuilt_from_sources_matches_original(rebuilt: dict[int, Path], extract
 
 def needed_libraries(folder: Path) -> list[str]:
     """The DT_NEEDED entries of the FMU binary in an extracted folder (readelf, from binutils)."""
-    readelf = shutil.which("readelf")
-    if readelf is None:
-        pytest.skip("readelf is not installed (apt-get install binutils)")
+    readelf = need_program("readelf", "binutils")
     # the host's binary (the FMU also carries other platforms')
     (library,) = [p for p in (folder / "binaries").rglob("*.so")
                   if p.parent.name in (platform, platform_tuple)]

@@ -9,8 +9,9 @@ variable, OK for the rest) and exits non-zero on any deviation; valgrind and Lea
 invalid accesses, use of uninitialised memory, undefined behaviour and leaks. A negative control
 (the driver's `leak` mode) shows that both leak checkers really report a lost instance and its FMU state.
 
-Needs a C compiler with the sanitizer runtimes (gcc brings libasan/libubsan) and cmake; valgrind
-is optional locally (skipped with a reason) and installed in CI.
+Needs a C compiler and cmake; valgrind and the sanitizer runtimes (libasan, libubsan: Debian's
+gcc brings them, other systems may not) are optional locally (skipped with the package to install) and
+installed in CI, where their absence fails the tests.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ import pytest
 
 from heli3dof.fmu.build import build_fmus
 
-from .c_drivers import FUZZ, SANITIZER_ENV, VALGRIND, Target, compile_driver, needs_valgrind, report, run
+from .c_drivers import FUZZ, SANITIZER_ENV, VALGRIND, Target, compile_driver, report, run
+from .tools import need_program, need_sanitizers
 
 CYCLES = 200
 #: fuzz cases per FMU under each checker (valgrind is ~50x slower than native)
@@ -35,6 +37,12 @@ def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("fmu-memory")
 
 
+@pytest.fixture
+def valgrind() -> str:
+    """valgrind's path; the test is skipped without it (failed in CI)."""
+    return need_program("valgrind", "valgrind")
+
+
 @pytest.fixture(scope="module")
 def normal(fmus: dict[int, str]) -> dict[int, Target]:
     return {v: Target(fmus[v], v) for v in (2, 3)}
@@ -43,6 +51,7 @@ def normal(fmus: dict[int, str]) -> dict[int, Target]:
 @pytest.fixture(scope="module")
 def sanitized(workdir: Path) -> dict[int, Target]:
     """The ASan/UBSan build of both FMUs, made from the current sources into a temporary folder."""
+    need_sanitizers()
     built = build_fmus(workdir / "asan", sanitize=True)
     return {v: Target(str(p), v) for v, p in built.items()}
 
@@ -84,7 +93,7 @@ def test_driver_detects_a_wrong_token(driver: Path, normal: dict[int, Target]) -
     assert "instantiation of stress-0 failed" in result.stderr
 
 
-@needs_valgrind
+@pytest.mark.usefixtures("valgrind")
 def test_valgrind_clean(driver: Path, normal: dict[int, Target], version: int) -> None:
     """No invalid access, no use of uninitialised memory, no definite or indirect leak."""
     result = run([*VALGRIND, *normal[version].command(driver, str(CYCLES))])
@@ -94,7 +103,7 @@ def test_valgrind_clean(driver: Path, normal: dict[int, Target], version: int) -
     assert "definitely lost: 0 bytes in 0 blocks" in result.stderr or "no leaks are possible" in result.stderr
 
 
-@needs_valgrind
+@pytest.mark.usefixtures("valgrind")
 def test_valgrind_sees_a_leak(driver: Path, normal: dict[int, Target]) -> None:
     """Negative control: an instance with an FMU state, deliberately not freed, is reported lost."""
     result = run([*VALGRIND, *normal[2].command(driver, "1", "leak")])
@@ -134,7 +143,7 @@ def fuzz_commands(target: Target, fuzzer: Path, cases: int) -> list[list[str]]:
             for mode in FUZZ_MODES]
 
 
-@needs_valgrind
+@pytest.mark.usefixtures("valgrind")
 def test_fuzz_valgrind_clean(fuzzer: Path, normal: dict[int, Target], version: int) -> None:
     """Random calls, corrupted snapshots and stranger pointers: no invalid read (a stranger pointer
     is never dereferenced), no uninitialised value, no leak (FreeInstance frees leftover states)."""

@@ -29,7 +29,6 @@ import subprocess
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import NoReturn
 
 import numpy as np
 import pytest
@@ -53,6 +52,7 @@ from heli3dof.paths import BUILD
 from . import platform_tools
 from .fmu_harness import unzipped
 from .platform_tools import TIMEOUT, Wine, qemu_aarch64
+from .tools import unavailable
 
 TOLERANCE = 1e-12  # rad, rad/s and V
 
@@ -67,13 +67,6 @@ FOLDERS = {2: {"x86_64-linux": "binaries/linux64/Heli3DoF.so",
 MACHINES = {"x86_64-linux": ("ELF", 0x3E), "aarch64-linux": ("ELF", 0xB7), "x86_64-windows": ("PE", 0x8664)}
 
 Run = dict[tuple[str, str, int], np.ndarray]
-
-
-def unavailable(reason: str) -> NoReturn:
-    """Skip with the reason, or fail in CI (CI=true), where .ci/run installs every tool."""
-    if os.environ.get("CI", "").lower() in ("true", "1", "yes"):
-        pytest.fail(f"{reason} (CI=true: .ci/run should have installed it)")
-    pytest.skip(reason)
 
 
 def toolchain(name: str) -> Platform:
@@ -366,6 +359,7 @@ def test_documented_rebuild_agrees_with_the_shipped_binary(extracted: Extracted,
                                                            request: pytest.FixtureRequest, platform: str,
                                                            label: str) -> None:
     """The binaries rebuilt by the documented line drive the same trajectory, where they run."""
+    toolchain(platform)
     folders = {v: rebuild(extracted, v, label, workdir / f"rebuild-{platform}-fmi{v}") for v in (2, 3)}
     libraries = {v: folders[v] / FOLDERS[v][platform] for v in (2, 3)}
     run = run_on(toolchain(platform), libraries, extracted, workdir, request, f"rebuilt-{platform}")
