@@ -4,7 +4,8 @@ From a source checkout (`pip install -e .`, or running in the tree) everything i
 `fmu_src/`, `models/`, `scenarios/`, and builds go to `build/`. A regular `pip install .` carries
 `fmu_src/`, `models/` and `scenarios/` inside the package (`heli3dof/_data/`) and builds into a
 per-user cache folder (`$HELI3DOF_BUILD`, default `~/.cache/heli3dof/build`), since site-packages
-may not be writable.
+may not be writable. A wheel (`python -m build`) carries the built FMUs (`heli3dof/_data/fmu/`)
+and the native kernel besides: it needs neither a C compiler nor CMake.
 """
 
 import os
@@ -25,4 +26,6 @@ elif IN_TREE:
 else:
     BUILD = Path.home() / ".cache" / "heli3dof" / "build"
 FMU_BUILD = BUILD / "fmu"
+#: the FMUs a wheel carries (`python -m build` builds them into it; a checkout has none)
+FMU_SHIPPED = PACKAGE / "_data" / "fmu"
 RESULTS = Path("results").resolve() if not IN_TREE else ROOT / "results"

@@ -27,7 +27,7 @@ import fmpy
 from ..errors import FMUError
 from ..model.params import load_parameter_set
 from ..model.variables import TABLE, Variable, load_table
-from ..paths import FMU_BUILD, FMU_SRC
+from ..paths import FMU_BUILD, FMU_SHIPPED, FMU_SRC
 from ..version import __version__
 from .platforms import LINUX_AARCH64, LINUX_X86_64, WINDOWS_X86_64, Platform, fmu_platforms, host, select
 
@@ -502,9 +502,14 @@ def lacks_platforms(fmu: Path) -> bool:
     return any(p.name not in carried for p in select(None)[0])
 
 
-def ensure_fmus(out: Path = FMU_BUILD) -> dict[int, Path]:
-    """The built FMUs, (re)built first when missing, older than their sources or without a
-    platform that can be built here."""
+def ensure_fmus(out: Path | None = None) -> dict[int, Path]:
+    """The built FMUs: a wheel's as they are; else those in `out` (default build/fmu), (re)built
+    first when missing, older than their sources or without a platform that can be built here."""
+    if out is None:
+        shipped = {2: FMU_SHIPPED / FMI2_NAME, 3: FMU_SHIPPED / FMI3_NAME}
+        if all(p.is_file() for p in shipped.values()):
+            return shipped
+        out = FMU_BUILD
     fmus = {2: Path(out) / FMI2_NAME, 3: Path(out) / FMI3_NAME}
     if not all(p.exists() for p in fmus.values()) or any(_inputs_newer_than(p) or lacks_platforms(p)
                                                           for p in fmus.values()):

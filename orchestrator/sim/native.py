@@ -21,7 +21,10 @@ from ..fmu.build import cmake_build
 from ..paths import BUILD
 
 SOURCE = Path(__file__).parent / "native"
-LIBRARY = BUILD / "native" / "libheli_lockstep.so"
+NAME = "libheli_lockstep.so"
+#: a wheel's (`python -m build`): built with the wheel, used as it is
+SHIPPED = SOURCE / NAME
+LIBRARY = BUILD / "native" / NAME
 
 
 class HeliGroup(ctypes.Structure):
@@ -57,13 +60,25 @@ def _stale() -> bool:
     return any(p.stat().st_mtime > built for p in SOURCE.iterdir())
 
 
+def build_library(target: Path, work: Path) -> Path:
+    """Compile the helper library with CMake in the folder `work` and move it to `target`."""
+    cmake_build(SOURCE, work)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    (work / NAME).replace(target)
+    return target
+
+
 @functools.cache
 def library() -> ctypes.CDLL:
-    """The helper library, built when missing or older than its source."""
-    if _stale():
-        cmake_build(SOURCE, LIBRARY.parent / "cmake")
-        (LIBRARY.parent / "cmake" / LIBRARY.name).replace(LIBRARY)
-    lib = ctypes.CDLL(str(LIBRARY))
+    """The helper library: the wheel's, else the one in build/, built when missing or older than
+    its source."""
+    if SHIPPED.is_file():
+        path = SHIPPED
+    else:
+        path = LIBRARY
+        if _stale():
+            build_library(LIBRARY, LIBRARY.parent / "cmake")
+    lib = ctypes.CDLL(str(path))
     lib.heli_step_all.restype = ctypes.c_int
     lib.heli_step_all.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_double, ctypes.c_double,
                                   ctypes.c_void_p]
