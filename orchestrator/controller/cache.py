@@ -2,20 +2,26 @@
 designed before loads it instead of importing python-control, whose import (with matplotlib
 and scipy.signal behind it) is most of the start-up of `heli3dof run`.
 
-The key is a hash of the function, its arguments (pickled: arrays by value), the source of the
-design modules and the versions of python-control, numpy and scipy, so that a change to any
-of them designs afresh; a value is the pickled design (arrays bit for bit). A file that cannot
-be read is designed again; one that cannot be written is skipped. `HELI3DOF_DESIGN_CACHE=0`
-turns the cache off.
+The key is a hash of what a design depends on: the function, its arguments (pickled: arrays by
+value), the code it runs and the versions of python-control, numpy and scipy, so that a change
+to any of them designs afresh. The code is the function's module and every heli3dof module it
+imports, directly or not (found in their import statements), each as its syntax tree without
+docstrings (`code_version`): an edit that cannot change a number (a comment, a docstring, the
+layout, a module the design does not import) keeps the key, any other edit of that code
+changes it. A value is the pickled design (arrays bit for bit). A file that cannot be read is
+designed again; one that cannot be written is skipped. `HELI3DOF_DESIGN_CACHE=0` turns the
+cache off.
 """
 
 from __future__ import annotations
 
+import ast
 import functools
 import hashlib
 import os
 import pickle
 import platform
+import sys
 from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
@@ -25,20 +31,103 @@ from ..paths import BUILD
 
 CACHE = BUILD / "cache" / "design"
 ENV = "HELI3DOF_DESIGN_CACHE"
-#: the subpackages whose code a design depends on (every module of them, so that a split or a new
-#: module changes the key)
-SOURCES = ("controller", "model")
+PACKAGE = Path(__file__).resolve().parent.parent
 F = TypeVar("F", bound=Callable[..., Any])
 
 
-@functools.cache
-def _salt() -> bytes:
-    """What else a design depends on: the code, the libraries, the machine's BLAS kernels."""
+def _source(module: str) -> Path | None:
+    """The file of heli3dof module `module` (dotted, without the leading `heli3dof`), if it is one."""
+    base = PACKAGE.joinpath(*module.split(".")) if module else PACKAGE
+    candidates = [base.with_suffix(".py")] if module else []
+    return next((p for p in [*candidates, base / "__init__.py"] if p.is_file()), None)
+
+
+def _without_docstrings(tree: ast.Module) -> ast.Module:
+    for node in ast.walk(tree):
+        if not isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        first = node.body[0] if node.body else None
+        if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) \
+                and isinstance(first.value.value, str):
+            node.body = node.body[1:] or [ast.Pass()]
+    return tree
+
+
+def _run_time_nodes(tree: ast.AST) -> list[ast.AST]:
+    """Every node of `tree` but those under `if TYPE_CHECKING:` (annotations, never run)."""
+    nodes, todo = [], [tree]
+    while todo:
+        node = todo.pop()
+        nodes.append(node)
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            todo += node.orelse
+        else:
+            todo += ast.iter_child_nodes(node)
+    return nodes
+
+
+def _imports(tree: ast.Module, module: str, is_package: bool) -> set[str]:
+    """The heli3dof modules (dotted, relative to the package) that `module` imports anywhere in it."""
+    found: set[str] = set()
+    here = module.split(".") if module else []
+    if not is_package:
+        here = here[:-1]
+    for node in _run_time_nodes(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                parts = here[:len(here) - node.level + 1] if node.level > 1 else list(here)
+            elif (node.module or "").split(".")[0] == "heli3dof":
+                parts = []
+            else:
+                continue
+            target = [*parts, *(node.module or "").split(".")] if node.module else parts
+            target = target[1:] if not node.level else target
+            name = ".".join(p for p in target if p)
+            found.add(name)
+            found.update(f"{name}.{a.name}".lstrip(".") for a in node.names)
+        elif isinstance(node, ast.Import):
+            found.update(".".join(a.name.split(".")[1:]) for a in node.names
+                         if a.name.split(".")[0] == "heli3dof")
+    return {m for m in found if _source(m) is not None}
+
+
+def code_version(module: str, read: Callable[[Path], str] = lambda p: p.read_text()) -> str:
+    """A digest of the code of heli3dof module `module` (dotted, relative to the package: e.g.
+    `controller.servo`) and of every heli3dof module it imports, directly or not, and of the
+    packages they are in: their syntax trees without docstrings, so that comments, docstrings and
+    layout do not count. `read` gives a file's text (tests hand it an edited copy)."""
+    return _digest(_closure(module, read))
+
+
+def _closure(module: str, read: Callable[[Path], str]) -> dict[str, str]:
+    """{module: its syntax tree without docstrings, dumped} of `module` and what it imports."""
+    seen: dict[str, str] = {}
+    todo = [module]
+    while todo:
+        name = todo.pop()
+        path = _source(name)
+        if name in seen or path is None:
+            continue
+        tree = _without_docstrings(ast.parse(read(path)))
+        seen[name] = ast.dump(tree)
+        todo += _imports(tree, name, path.name == "__init__.py")
+        todo += [".".join(name.split(".")[:i]) for i in range(len(name.split(".")))]  # its packages
+    return seen
+
+
+def _digest(trees: dict[str, str]) -> str:
     h = hashlib.sha256()
-    root = Path(__file__).parent.parent
-    for folder in SOURCES:
-        for path in sorted((root / folder).glob("*.py")):
-            h.update(path.name.encode() + b"\0" + path.read_bytes())
+    for name in sorted(trees):
+        h.update(name.encode() + b"\0" + trees[name].encode() + b"\0")
+    return h.hexdigest()
+
+
+@functools.cache
+def _salt(module: str) -> bytes:
+    """What else a design depends on: the code, the Python, the libraries, the BLAS kernels."""
+    h = hashlib.sha256()
+    h.update(code_version(module).encode())
+    h.update(f"python={sys.version_info[0]}.{sys.version_info[1]};".encode())
     for package in ("control", "numpy", "scipy"):
         try:
             h.update(f"{package}={metadata.version(package)};".encode())
@@ -48,19 +137,20 @@ def _salt() -> bytes:
     return h.digest()
 
 
-def _key(name: str, args: tuple[Any, ...], kwargs: dict[str, Any]) -> str | None:
+def _key(function: Callable[..., Any], args: tuple[Any, ...], kwargs: dict[str, Any]) -> str | None:
     try:
-        blob = pickle.dumps((name, args, sorted(kwargs.items())), protocol=4)
+        blob = pickle.dumps((function.__qualname__, args, sorted(kwargs.items())), protocol=4)
     except Exception:  # an argument that does not pickle: no caching
         return None
-    return hashlib.sha256(_salt() + blob).hexdigest()
+    module = function.__module__.partition(".")[2] if "." in function.__module__ else ""
+    return hashlib.sha256(_salt(module) + blob).hexdigest()
 
 
 def cached(function: F) -> F:
     """`function` with its results cached on disk by its arguments."""
     @functools.wraps(function)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        key = None if os.environ.get(ENV) == "0" else _key(function.__qualname__, args, kwargs)
+        key = None if os.environ.get(ENV) == "0" else _key(function, args, kwargs)
         if key is None:
             return function(*args, **kwargs)
         path = CACHE / f"{key}.pickle"
