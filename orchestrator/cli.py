@@ -12,11 +12,12 @@ import importlib
 import math
 import os
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn
 
-from .errors import ConfigError, Heli3DoFError
+from .errors import ConfigError, Heli3DoFError, Heli3DoFWarning
 
 if TYPE_CHECKING:
     from .sim.metrics import Metrics
@@ -258,7 +259,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         words = list(sys.argv[1:] if argv is None else argv)
         command = next((w for w in words if not w.startswith("-")), None)
         args = parser(command).parse_args(words)
-        code = int(args.run(args) or 0)
+        with warnings.catch_warnings():
+            _show_our_warnings_as_lines()
+            code = int(args.run(args) or 0)
         sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's last flush
         return code
     except Heli3DoFError as exc:
@@ -274,6 +277,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     except MemoryError as exc:  # e.g. the recording of a very long run
         return _fail(f"heli3dof: error: not enough memory ({exc or 'MemoryError'}); a shorter stop_time, "
                      "fewer runs or a larger output.interval need less", 2)
+
+
+def _show_our_warnings_as_lines() -> None:
+    """Inside `warnings.catch_warnings()`: a `Heli3DoFWarning` is printed as one line
+    `heli3dof: warning: ...` on stderr (each time); other warnings as Python prints them."""
+    show = warnings.showwarning
+
+    def line(message, category, filename, lineno, file=None, text=None):  # noqa: ANN001, ANN202
+        if issubclass(category, Heli3DoFWarning):
+            print(f"heli3dof: warning: {message}", file=sys.stderr, flush=True)
+        else:
+            show(message, category, filename, lineno, file, text)
+
+    warnings.simplefilter("always", Heli3DoFWarning)
+    warnings.showwarning = line
 
 
 def _fail(message: str, code: int) -> int:

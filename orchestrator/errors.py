@@ -22,3 +22,7 @@ class DesignError(Heli3DoFError):
 
 class FMUError(Heli3DoFError):
     """An FMU that cannot be built, loaded or used as a plant."""
+
+
+class Heli3DoFWarning(UserWarning):
+    """A value that is allowed but likely a slip (the command prints it as one line)."""

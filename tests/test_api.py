@@ -231,8 +231,8 @@ def test_the_chatter_the_figures_explain_is_the_quantisation() -> None:
 
 
 def test_batch_console_names_each_failure_reason(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """Drawn masses below zero fail their runs: the console gives the reason, its count and a run;
-    --set changes the study (monte_carlo.runs) and the base scenario (stop_time)."""
+    """Drawn disturbance times below zero fail their runs: the console gives the reason, its count
+    and a run; --set changes the study (monte_carlo.runs) and the base scenario (stop_time)."""
     study = tmp_path / "neg.toml"
     study.write_text(f'''name = "neg"
 base = "{PAPER}"
@@ -240,7 +240,13 @@ output = {{ figures = false }}
 [monte_carlo]
 runs = 40
 seed = 1
-draw = [{{ name = "mass", parameters = ["M_f"], distribution = "uniform", low = -2.0, high = -1.5 }}]
+[[monte_carlo.draw]]
+name = "onset"
+keys = ["disturbance[0].time"]
+distribution = "uniform"
+low = -9.0
+high = -6.0
+relative = false
 ''')
     code = main(["batch", str(study), "--workers", "0", "--quiet", "--out", str(tmp_path / "out"),
                  "--set", "monte_carlo.runs=3", "--set", "stop_time=0.05"])
@@ -249,8 +255,8 @@ draw = [{{ name = "mass", parameters = ["M_f"], distribution = "uniform", low = 
     assert "neg: 3 runs (3 error)" in out
     reason = [line for line in out.splitlines() if line.startswith("  3 error like: ")]
     assert len(reason) == 1
-    assert reason[0].startswith("  3 error like: run c000-s0000: plant.overrides.M_f = -")
-    assert "allowed: a number > 0" in reason[0]
+    assert reason[0].startswith("  3 error like: run c000-s0000: disturbance[0].time = -")
+    assert "allowed: a finite number >= 0 s" in reason[0]
     record = json.loads((tmp_path / "out" / "neg" / "batch.json").read_text())
     assert record["failures"][0]["count"] == 3 and record["runs"] == 3
     written = (tmp_path / "out" / "neg" / "study.toml").read_text()

@@ -4,6 +4,7 @@ give one ConfigError naming the file, the study key, the value and what is allow
 from __future__ import annotations
 
 import math
+import warnings
 from pathlib import Path
 
 import pytest
@@ -11,7 +12,7 @@ import pytest
 from heli3dof.config.keys import get_key, merge, parse_key, set_key
 from heli3dof.config.scenario_schema import load_scenario, scenario_from_dict
 from heli3dof.config.study_schema import load_study
-from heli3dof.errors import ConfigError
+from heli3dof.errors import ConfigError, Heli3DoFWarning
 from heli3dof.paths import ROOT, SCENARIOS
 
 STUDIES = sorted((SCENARIOS / "studies").glob("*.toml"))
@@ -249,17 +250,71 @@ def test_a_missing_fmu_in_a_cell_is_not_a_load_error(tmp_path: Path) -> None:
     assert study.run(1).inputs["plant.fmu"] == "nowhere.fmu"  # as written in the study
 
 
-def test_drawn_values_out_of_range_fail_the_run_not_the_study(tmp_path: Path) -> None:
+def test_a_drawn_scenario_key_out_of_range_fails_the_run_not_the_study(tmp_path: Path) -> None:
     study = load_study(write(tmp_path, """
 [monte_carlo]
 runs = 40
 [[monte_carlo.draw]]
+name = "length"
+keys = ["stop_time"]
+distribution = "uniform"
+low = -40.0
+high = 0.0
+relative = false
+"""))
+    bad = [r for r in study.runs() if r.inputs["stop_time"] <= 0.0]
+    assert bad and all(math.isfinite(r.inputs["draw.length"]) for r in bad)
+    with pytest.raises(ConfigError, match="stop_time"):
+        study.scenario(bad[0])
+
+
+@pytest.mark.parametrize("draw, key, reach", [
+    ('distribution = "normal"\nstd = 3.0', "std", "-5.76 kg"),          # 0.72 kg x (1 - 3 x 3)
+    ('distribution = "uniform"\nlow = -2.0\nhigh = 0.1', "low", "-0.72 kg"),
+    ('distribution = "uniform"\nlow = -0.1\nhigh = 0.2\nrelative = false', None, None),
+    ('distribution = "uniform"\nlow = -0.8\nhigh = 0.0\nrelative = false', "low", "-0.08 kg"),
+])
+def test_a_draw_that_takes_a_parameter_outside_its_range_is_refused(
+        tmp_path: Path, draw: str,
+        key: str | None, reach: str | None) -> None:
+    """M_f (nominal 0.72 kg) must stay above 0 (the plant's range [1e-06, 1000] kg): a range
+    reaching below is refused at load, naming the end that does and where it leads."""
+    text = f"""
+[monte_carlo]
+runs = 4
+[[monte_carlo.draw]]
 name = "mass"
 parameters = ["M_f"]
-distribution = "normal"
-std = 3.0
-"""))
-    bad = [r for r in study.runs() if r.inputs["plant.overrides.M_f"] <= 0.0]
-    assert bad and all(math.isfinite(r.inputs["draw.mass"]) for r in bad)
-    with pytest.raises(ConfigError, match="M_f"):
-        study.scenario(bad[0])
+{draw}
+"""
+    if key is None:
+        load_study(write(tmp_path, text))
+        return
+    with pytest.raises(ConfigError) as info:
+        load_study(write(tmp_path, text))
+    assert info.value.key == f"monte_carlo.draw[0].{key}"
+    assert f"reaches {reach}" in str(info.value) and "M_f" in str(info.value)
+
+
+@pytest.mark.parametrize("draw, warned", [
+    ("low = -0.2\nhigh = 10.0", True), ("low = -0.5\nhigh = 0.5", False), ("low = -0.6\nhigh = 0.1", True),
+    ("low = -0.2\nhigh = 10.0\nrelative = false", False),
+])
+def test_a_relative_draw_beyond_fifty_percent_is_warned_about(tmp_path: Path, draw: str,
+                                                             warned: bool) -> None:
+    text = f"""
+[monte_carlo]
+runs = 4
+[[monte_carlo.draw]]
+name = "wind"
+keys = ["disturbance[0].value"]
+distribution = "uniform"
+{draw}
+"""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        load_study(write(tmp_path, text))
+    ours = [w for w in caught if issubclass(w.category, Heli3DoFWarning)]
+    assert len(ours) == (1 if warned else 0), [str(w.message) for w in caught]
+    if warned:
+        assert "monte_carlo.draw[0] (wind) is relative" in str(ours[0].message)

@@ -11,13 +11,15 @@ from __future__ import annotations
 
 import argparse
 import copy
+import os
 import re
 from collections.abc import Iterable, Mapping
+from pathlib import Path
 from typing import Any
 
 from .._toml import tomllib
 from ..errors import ConfigError
-from .keys import parse_key, set_key
+from .keys import PATH_KEYS, parse_key, set_key
 
 _INDEX = re.compile(r"\.(\d+)(?=\.|$)")
 
@@ -61,6 +63,38 @@ def apply(data: Mapping[str, Any], changes: Mapping[str, Any], where: object = "
         except (KeyError, ValueError) as exc:
             reason = exc.args[0] if exc.args else str(exc)
             raise ConfigError(where, key, value, f"a dotted key that fits the file ({reason})") from None
+    return out
+
+
+def from_working_folder(changes: Mapping[str, Any], keys: Iterable[str] = PATH_KEYS) -> dict[str, Any]:
+    """`changes` with the file paths among the values of `keys` (`plant.fmu=colleague.fmu`,
+    `plant.parameters=sets/mine.toml`) made absolute against the working folder: a path typed on
+    the command line, or handed to the API, is where the user is, not beside the scenario file.
+    Names (`builtin`, `helipy`, `nominal`) stay as they are."""
+    wanted = {normalise_key(k) for k in keys}
+    out = dict(changes)
+    for raw, value in changes.items():
+        if normalise_key(raw) not in wanted or not isinstance(value, str) or not value:
+            continue
+        if not Path(value).is_absolute() and (Path(value).suffix in (".fmu", ".toml") or os.sep in value
+                                              or "/" in value):
+            out[raw] = str((Path.cwd() / value).resolve())
+    return out
+
+
+def covers(changed: str, key: str) -> bool:
+    """A change of `changed` sets `key` (the key itself or a key below it)."""
+    return key == changed or key.startswith(changed + ".") or key.startswith(changed + "[")
+
+
+def tied_to(allowed: str, changes: Mapping[str, Any]) -> dict[str, Any]:
+    """The changes whose key a rule names in its `allowed` text ("a multiple of
+    controller.sample_time"): a key the user did not write fails because of one they did."""
+    out = {}
+    for raw, value in changes.items():
+        key = normalise_key(raw)
+        if re.search(rf"(?<![\w.\[]){re.escape(key)}(?![\w\[])", allowed):
+            out[key] = value
     return out
 
 

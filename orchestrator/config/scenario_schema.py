@@ -55,24 +55,31 @@ from .table import MISSING, Table, is_number
 
 # --- the sections ---------------------------------------------------------------------------
 
-def find_scenario(spec: str | Path) -> Path:
-    """A scenario file: the path as given if it exists, else the name of a shipped scenario
-    (`paper-exact`) or a path relative to the shipped folders (`scenarios/paper-exact.toml`,
-    so the README's examples work from any folder and from a regular install)."""
+def find_scenario(spec: str | Path, kind: str = "scenario") -> Path:
+    """A scenario (`kind` "scenario") or study ("study") file, the same lookup for both: the path
+    as given if it exists, else the name of a shipped one (`paper-exact`, `mismatch-mc`) or a path
+    relative to the shipped folders (`scenarios/paper-exact.toml`, so the README's examples work
+    from any folder and from a regular install). ConfigError naming the shipped ones when none is
+    found."""
     from ..paths import ROOT, SCENARIOS
 
     path = Path(spec)
     if path.exists() or path.is_absolute():
         return path
-    for candidate in (SCENARIOS / f"{spec}.toml", ROOT / path):
+    shipped = SCENARIOS / "studies" if kind == "study" else SCENARIOS
+    for candidate in (shipped / f"{spec}.toml", ROOT / path):
         if candidate.is_file():
             return candidate
-    return path
+    names = ", ".join(sorted(p.stem for p in shipped.glob("*.toml")))
+    raise ConfigError(path, "file", str(path), f"an existing {kind} file (.toml) or a shipped {kind}'s name",
+                      message=f"{path}: no such file, nor a shipped {kind} of that name; allowed: an "
+                              f"existing {kind} file (.toml) or the name of a shipped {kind} ({names})")
 
 
 def load_scenario(path: str | Path, changes: Mapping[str, Any] | None = None) -> Scenario:
-    """Read and validate a scenario file (see docs/scenarios.md), with `changes` (dotted key ->
-    value, `heli3dof.config.overrides`) applied first and validated as part of the file."""
+    """Read and validate a scenario file (see docs/scenarios.md; a shipped scenario also by name),
+    with `changes` (dotted key -> value, `heli3dof.config.overrides`) applied first and validated
+    as part of the file."""
     file = find_scenario(path)
     data = read_toml(file, "scenario file (.toml)")
     return scenario_from_dict(data, file, changes)
@@ -87,16 +94,19 @@ def scenario_from_dict(data: Mapping[str, Any], file: Path | None = None,
     studies, which build each run's scenario as a dict (see docs/batch.md). `changes` (dotted
     key -> value) are applied first; a message about one of them says it came from `--set`."""
     if changes:
-        from .overrides import apply, normalise_key
+        from .overrides import apply, covers, describe, from_working_folder, normalise_key, tied_to
 
+        changes = from_working_folder(changes)
         data = apply(data, changes, where=f"{file or '(scenario)'} --set")
         try:
             return replace(scenario_from_dict(data, file), changes=dict(changes))
         except ConfigError as exc:
-            keys = {normalise_key(k) for k in changes}
-            if any(exc.key == k or exc.key.startswith(k + ".") or exc.key.startswith(k + "[")
-                   for k in keys):
+            if any(covers(normalise_key(k), exc.key) for k in changes):
                 raise ConfigError(f"{file or '(scenario)'} --set", exc.key, exc.value, exc.allowed) from None
+            tied = tied_to(exc.allowed, changes)
+            if tied:  # a key of the file, refused because of the one the user changed
+                raise ConfigError(exc.file, exc.key, exc.value,
+                                  f"{exc.allowed}; the rule ties it to --set {describe(tied)}") from None
             raise
     data = dict(data)
     where: Any = file if file is not None else "(scenario)"
@@ -127,6 +137,7 @@ def scenario_from_dict(data: Mapping[str, Any], file: Path | None = None,
                                ", and simulation.max_angle: a run beyond it is stopped as diverged"))
     travel = _reference(ref, "travel", stop_time, MAX_TRAVEL_REFERENCE,
                         "half a turn either way from the start: every heading is within it")
+    _within_stops(ref, elevation, stop_time, plant, ref.boolean("beyond_stops", False))
     ref.done()
     disturbances = _disturbances(top, controller.sample_time)
     excitations = _excitations(top, controller.sample_time)
@@ -139,7 +150,7 @@ def scenario_from_dict(data: Mapping[str, Any], file: Path | None = None,
 
 def _parameter_set(t: Table, name: str, base: Path, default: Any) -> tuple[ParameterSet, str]:
     allowed = f"a parameter set of models/ ({', '.join(available_sets())}) or the path of a .toml file " \
-              "(relative to the scenario file)"
+              "(relative to the scenario file; given with --set, to the working folder)"
     spec = t.string(name, default, allowed=allowed)
     if spec in available_sets():
         return load_parameter_set(spec), spec
@@ -172,8 +183,9 @@ def _plant(t: Table, base: Path) -> PlantSpec:
     if fmu not in BUILTIN_FMUS:
         path = Path(fmu) if Path(fmu).is_absolute() else base / fmu
         if not path.is_file():
-            raise t.fail("fmu", fmu, f"'builtin', 'builtin-fmi3' or the path of an existing .fmu file "
-                                     f"relative to the scenario file (no file {path})")
+            raise t.fail("fmu", fmu, f"'builtin', 'builtin-fmi3' or the path of an existing .fmu file, "
+                                     f"relative to the scenario file (given with --set, to the working "
+                                     f"folder; no file {path})")
         fmu = str(path.resolve())
     params, _ = _parameter_set(t, "parameters", base, "nominal")
     overrides = _overrides(t, "overrides")
@@ -358,26 +370,49 @@ def _reference(parent: Table, name: str, stop_time: float, limit: float, why: st
     return _in_range(parent, name, replace(spec, rate_limit=rate_limit), stop_time, limit, why, ".")
 
 
+def _values(spec: SignalSpec, stop_time: float, sub: str) -> list[tuple[str, float, object, str]]:
+    """(key, value, the key's value as written, how the value comes about) of every value a
+    reference takes at its extremes over [0, stop_time]."""
+    if spec.type == "constant":
+        return [("value" if sub else "", spec.value, spec.value, "")]
+    if spec.type == "steps":
+        return [("initial", spec.initial, spec.initial, ""), *(("values", v, list(spec.values), "")
+                                                                for v in spec.values)]
+    # ramp: linear between start and stop, so its extremes are its two ends within the run
+    end = min(spec.stop, stop_time)
+    reached = spec.initial + spec.slope * max(0.0, end - spec.start)
+    return [("initial", spec.initial, spec.initial, ""),
+            ("slope", reached, spec.slope, f" (the ramp reaches {reached:.4g} rad at t = {end:g} s)")]
+
+
 def _in_range(parent: Table, name: str, spec: SignalSpec, stop_time: float, limit: float, why: str,
               sub: str) -> SignalSpec:
     """`spec` if every value it takes over [0, stop_time] is within ±limit rad, else ConfigError
     naming the key that takes it out (`sub` is "." for a signal table, "" for a bare number)."""
-    if spec.type == "constant":
-        values = [("value" if sub else "", spec.value)]
-    elif spec.type == "steps":
-        values = [("initial", spec.initial), *(("values", v) for v in spec.values)]
-    else:  # ramp: linear between start and stop, so its extremes are its two ends within the run
-        end = min(spec.stop, stop_time)
-        reached = spec.initial + spec.slope * max(0.0, end - spec.start)
-        values = [("initial", spec.initial), ("slope", reached)]
-    for key, value in values:
+    for key, value, shown, reach in _values(spec, stop_time, sub):
         if abs(value) > limit:
-            shown = spec.slope if key == "slope" else list(spec.values) if key == "values" else value
-            reach = f" (the ramp reaches {value:.4g} rad at t = {end:g} s)" if key == "slope" else ""
             raise parent.fail(f"{name}{sub}{key}", shown,
                               f"{name} reference values within ±{limit:.4g} rad ({why}){reach}; angles are "
                               f"in radians, not degrees")
     return spec
+
+
+def _within_stops(ref: Table, spec: SignalSpec, stop_time: float, plant: PlantSpec, beyond: bool) -> None:
+    """Refuse an elevation reference beyond the plant's elevation stops (`eps_min`, `eps_max`):
+    the arm would rest on the stop and the run end "ok" (`reference.beyond_stops = true`
+    runs it all the same)."""
+    if beyond:
+        return
+    low, high = float(plant.parameters["eps_min"]), float(plant.parameters["eps_max"])
+    sub = "" if is_number(ref.data.get("elevation")) else "."
+    for key, value, shown, reach in _values(spec, stop_time, sub):
+        stop = "eps_max" if value > high else "eps_min" if value < low else None
+        if stop is not None:
+            raise ref.fail(f"elevation{sub}{key}", shown,
+                           f"elevation reference values between the plant's elevation stops eps_min = "
+                           f"{low:.4g} rad and eps_max = {high:.4g} rad{reach}: beyond {stop} the arm rests "
+                           f"on the stop (reference.beyond_stops = true runs it all the same); angles are "
+                           f"in radians, not degrees")
 
 
 def _disturbances(top: Table, ts: float) -> tuple[DisturbanceSpec, ...]:

@@ -65,6 +65,12 @@ class Axis:
         return self.key != "case" and all(is_number(v) for v in self.values)
 
 
+#: a normal draw's range, in standard deviations either side of the mean
+SIGMAS = 3.0
+#: a relative draw beyond this spread (+-50 %) is warned about: a percentage typed as a fraction?
+WIDE_SPREAD = 0.5
+
+
 @dataclass(frozen=True)
 class Draw:
     """One `[[monte_carlo.draw]]`: a random number per sample applied to its targets."""
@@ -89,6 +95,13 @@ class Draw:
 
     def targets(self) -> list[str]:
         return [f"plant.overrides.{p}" for p in self.parameters] + list(self.keys)
+
+    def extremes(self) -> tuple[tuple[str, float], tuple[str, float]]:
+        """The draw's range, each end with the key that gives it: (low, high) of a uniform draw,
+        mean -+ 3 std of a normal one (99.7 % of its samples)."""
+        if self.distribution == "normal":
+            return ("std", self.a - SIGMAS * self.b), ("std", self.a + SIGMAS * self.b)
+        return ("low", self.a), ("high", self.b)
 
 
 @dataclass(frozen=True)

@@ -8,14 +8,15 @@ from __future__ import annotations
 
 import copy
 import json
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from .._toml import read_toml
-from ..errors import ConfigError
-from ..model.variables import parameter_names
+from ..errors import ConfigError, Heli3DoFWarning
+from ..model.variables import load_table, parameter_names
 from .keys import PATH_KEYS, get_key, merge, parse_key, resolve_path_value, set_key
 from .scenario import NAME_PATTERN, Scenario
 from .scenario_schema import scenario_from_dict
@@ -27,6 +28,7 @@ from .study import (
     MAX_RUNS,
     METRICS,
     TRACE_FORMATS,
+    WIDE_SPREAD,
     Axis,
     BatchSettings,
     Draw,
@@ -50,7 +52,7 @@ def load_study(path: str | Path, changes: Mapping[str, Any] | None = None) -> St
     `disturbance.0.value`) change the base scenario, before [set], [matrix] and the cases."""
     from .scenario_schema import find_scenario
 
-    file = find_scenario(path)
+    file = find_scenario(path, "study")
     data = read_toml(file, "study file (.toml)")
     return study_from_dict(data, file.resolve(), changes)
 
@@ -58,8 +60,9 @@ def load_study(path: str | Path, changes: Mapping[str, Any] | None = None) -> St
 def study_from_dict(data: dict[str, Any], file: Path, given: Mapping[str, Any] | None = None) -> Study:
     """Validate the content of a study file; `file` names it and is the base of its paths;
     `given`: the changes of `load_study`."""
-    from .overrides import apply, normalise_key
+    from .overrides import apply, from_working_folder, normalise_key
 
+    given = from_working_folder(given or {}, (*PATH_KEYS, "base", *(f"set.{k}" for k in PATH_KEYS)))
     try:
         study_changes = {k: v for k, v in (given or {}).items()
                          if parse_key(normalise_key(k))[0][0] in STUDY_KEYS}
@@ -95,7 +98,10 @@ def study_from_dict(data: dict[str, Any], file: Path, given: Mapping[str, Any] |
                                             f"monte_carlo.runs; here {study.n_cells:,} cells): split it into "
                                             "several studies")
     study = replace(study, data=data, changes=dict(given or {}))
-    return _validate_cells(study, bool(changes.data))
+    study = _validate_cells(study, bool(changes.data))
+    if mc:
+        _warn_wide(mc, file)
+    return study
 
 
 def _base(top: Table, file: Path) -> tuple[dict[str, Any], Path]:
@@ -314,6 +320,7 @@ def _validate_cells(study: Study, has_set: bool) -> Study:
             for i, d in enumerate(mc.draws):
                 for p in d.parameters:
                     values.append(float(scenario.plant.parameters[p]))
+                    _check_draw_range(study, cell, i, d, p, values[-1])
                 for k in d.keys:
                     v = get_key(data, k, None)
                     if not is_number(v):
@@ -333,6 +340,50 @@ def _validate_cells(study: Study, has_set: bool) -> Study:
     return replace(study, nominals=tuple(nominals), cell_sample_times=tuple(times))
 
 
+def _check_draw_range(study: Study, cell: int, i: int, d: Draw, parameter: str, nominal: float) -> None:
+    """Refuse a draw whose range takes `parameter` outside the FMU's range of it (a mass or a
+    thrust factor <= 0: `high = -2` for -200 %), naming the end of the range that does."""
+    row = next(v for v in load_table() if v.name == parameter)
+    unit = f" {row.unit}" if row.unit else ""
+    for key, x in d.extremes():
+        value = nominal * (1.0 + x) if d.relative else nominal + x
+        if (row.min is not None and value < row.min) or (row.max is not None and value > row.max):
+            law = f"{nominal:g}{unit} x (1 + draw)" if d.relative else f"{nominal:g}{unit} + draw"
+            reach = " (mean -+ 3 std)" if d.distribution == "normal" else ""
+            raise ConfigError(study.file, f"monte_carlo.draw[{i}].{key}", d.b if key != "low" else d.a,
+                              f"a range that keeps {parameter} = {law} within [{row.min:g}, "
+                              f"{row.max:g}]{unit}, the plant's range{reach}: this one reaches "
+                              f"{value:g}{unit} in {study.cell_label(cell)}")
+
+
+def _warn_wide(mc: MonteCarlo, file: Path) -> None:
+    """A warning for a relative draw wider than +-50 % (`high = 10` is +1000 %, not 10 %)."""
+    for i, d in enumerate(mc.draws):
+        (_, low), (_, high) = d.extremes()
+        spread = max(abs(low), abs(high))
+        if d.relative and spread > WIDE_SPREAD:
+            ends = f"mean -+ 3 std = {low:g} .. {high:g}" if d.distribution == "normal" else \
+                f"low = {d.a:g}, high = {d.b:g}"
+            warnings.warn(f"{file}: monte_carlo.draw[{i}] ({d.name}) is relative ({ends}): it changes "
+                          f"its targets by up to {spread * 100:g} %; a percentage is written as a fraction "
+                          "(0.1 for 10 %)", Heli3DoFWarning, stacklevel=2)
+
+
+def _blame_the_command_line(study: Study, exc: ConfigError) -> None:
+    """Raise `exc` against the `--set` change of the base scenario that set its key, or that its
+    rule ties it to (`output.interval` a multiple of `controller.sample_time`); else return."""
+    from .overrides import covers, describe, normalise_key, tied_to
+
+    given = {k: v for k, v in study.changes.items() if parse_key(normalise_key(k))[0][0] not in STUDY_KEYS}
+    if any(covers(normalise_key(k), exc.key) for k in given):
+        raise ConfigError(f"{study.file} --set", exc.key, exc.value, exc.allowed) from None
+    tied = tied_to(exc.allowed, given)
+    if tied:
+        raise ConfigError(study.file, exc.key, exc.value, f"{exc.allowed} (the base scenario's key, every "
+                                                          f"run); the rule ties it to --set "
+                                                          f"{describe(tied)}") from None
+
+
 def _check_cell(study: Study, cell: int, data: dict[str, Any], has_set: bool,
                 source: str | None = None) -> Scenario:
     try:
@@ -343,7 +394,10 @@ def _check_cell(study: Study, cell: int, data: dict[str, Any], has_set: bool,
             probe = copy.deepcopy(data)
             set_key(probe, "plant.fmu", "builtin")
             return _check_cell(study, cell, probe, has_set, source)
-        where = source or _culprit(study, cell, exc.key, has_set)
+        where = source or _culprit(study, cell, exc.key, False)
+        if where is None:
+            _blame_the_command_line(study, exc)
+            where = "set" if has_set else None
         if where is None and study.axes:  # a consequence of the cell's values together (e.g. hover < 0)
             varying = [a.source for a in study.axes if len(a.values) > 1] or [a.source for a in study.axes]
             where = varying[0] if len(varying) == 1 else "matrix"

@@ -20,7 +20,8 @@ if TYPE_CHECKING:  # imported where used: `heli3dof --help` stays light
 
 def add_batch_arguments(parser: argparse.ArgumentParser) -> None:
     """The arguments of `heli3dof batch` (the CLI wires `batch_main` as the command)."""
-    parser.add_argument("study", help="study file (.toml, see docs/batch.md)")
+    parser.add_argument("study", help="study file (.toml, see docs/batch.md) or the name of a shipped study "
+                                      "(e.g. mismatch-mc)")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
                         help="worker processes (default: the CPU count; 0 with the process backend: "
                              "run in this process)")
