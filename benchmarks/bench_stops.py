@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     entries: dict[str, tuple[str, dict[str, float]]] = {
         "hover": (ours, hover),
         "hover_no_stops": (ours, {**hover, **NO_STOPS}),
-        "drop": (ours, {}),
+        "drop": (ours, {"V_f": 0.0, "V_b": 0.0}),  # the motors off (the FMU starts them at hover)
     }
     if args.baseline:
         entries["hover_baseline"] = (extract(str(args.baseline)), hover)

@@ -14,6 +14,9 @@ from fmpy.fmi3 import FMU3Model, FMU3Slave
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)
 
+#: The motors off (the FMU's voltages start at the nominal hover voltage, variables.toml).
+MOTORS_OFF = {"V_f": 0.0, "V_b": 0.0}
+
 
 @functools.cache
 def unzipped(path: str) -> str:

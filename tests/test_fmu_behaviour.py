@@ -11,7 +11,7 @@ import struct
 import numpy as np
 import pytest
 
-from .fmu_harness import DISCARD, ERROR, OK
+from .fmu_harness import DISCARD, ERROR, MOTORS_OFF, OK
 
 STATES = ["elevation", "pitch", "travel", "elevation_rate", "pitch_rate", "travel_rate"]
 HOVER = {"V_f": 4.5, "V_b": 4.1, "w_d": 0.1}
@@ -31,10 +31,10 @@ def trajectory(h, steps: int = 300, t0: float = 0.0, dt: float = 0.01) -> np.nda
                                         ("w_p", math.nan), ("w_t", math.nan)])
 def test_non_finite_input_is_refused_naming_it(open_plant, version: int, name: str, value: float) -> None:
     h = open_plant(version)
-    h.initialize()
+    h.initialize({name: 1.5})
     assert h.status_of(lambda: h.set({name: value})) == DISCARD
     assert any(name in m for m in h.errors()), h.messages
-    assert h.get([name])[0] == 0.0  # the bad value was not taken
+    assert h.get([name])[0] == 1.5  # the bad value was not taken
 
 
 @pytest.mark.parametrize("name,value", [("M_f", 0.0), ("M_b", -1.0), ("M_w", -0.1), ("L_a", 0.0),
@@ -139,7 +139,7 @@ def test_the_fastest_motor_lag_follows_the_voltage(open_plant, version: int) -> 
     K_t V (1 - exp(-t / tau_m)) instead. A step that would need more than 1e6 of them is refused
     with Discard, naming the rate and the longest step that is taken."""
     h = open_plant(version)
-    h.initialize({"tau_m": 1e-6})
+    h.initialize({**MOTORS_OFF, "tau_m": 1e-6})
     h.set({"V_f": 5.0})
     k_t = h.get(["K_t"])[0]
     t = 0.0

@@ -32,9 +32,29 @@ def test_model_description_is_the_variable_table(fmus: dict[int, str], version: 
         assert (v.valueReference, v.causality, v.variability) == (row.vr, row.causality, row.variability)
         assert v.unit == row.unit
         assert v.description == row.description
+        if row.name in ("V_f", "V_b") and row.start is None:  # the nominal set's hover voltage
+            assert float(v.start) == pytest.approx(hover(nominal.values), rel=1e-14)
+            continue
         expected = row.start if row.start is not None else (
             nominal[row.name] if row.causality == "parameter" else None)
         assert (None if v.start is None else float(v.start)) == expected
+
+
+def hover(p: dict[str, float]) -> float:
+    """Paper Eq. (2): the voltage per motor whose thrust holds the arm level, V."""
+    torque = (p["M_f"] + p["M_b"]) * p["g"] * p["L_a"] - p["M_w"] * p["g"] * p["L_w"]
+    return torque / (2.0 * p["K_t"] * p["L_a"])
+
+
+def test_untouched_inputs_hold_the_arm_level(fmus: dict[int, str], version: int) -> None:
+    """An importer that sets no input (fmpy's simulate_fmu, a colleague's first try) sees the arm
+    hover at its start for the default 10 s, not fall onto its stop."""
+    from fmpy import simulate_fmu
+
+    result = simulate_fmu(fmus[version], output=["elevation", "pitch", "V_f_applied", "V_b_applied"])
+    assert result["time"][-1] == pytest.approx(10.0)
+    assert np.max(np.abs(result["elevation"])) < 1e-9 and np.max(np.abs(result["pitch"])) < 1e-9
+    assert result["V_f_applied"][0] == result["V_b_applied"][0] > 0.0
 
 
 def test_contract_signals_and_units(fmus: dict[int, str], version: int) -> None:

@@ -25,6 +25,8 @@ from heli3dof.sim.master import run_loop
 from heli3dof.sim.monolithic import ScipyPlant, StopEvent, integrate
 from heli3dof.sim.plant import FMUPlant, resolve_fmu
 
+from .fmu_harness import MOTORS_OFF
+
 EVENT = re.compile(r"stop event at t = (\S+) s: (elevation|pitch) (lower|upper) stop, (\S+), "
                    r"rate (\S+) -> (\S+) rad/s")
 P = load_parameter_set("nominal").values
@@ -78,7 +80,7 @@ def test_drop_cs_matches_event_location(open_plant, version: int, step: float) -
     times = np.round(np.arange(0, int(round(DROP_TIME / 0.01)) + 1) * 0.01, 12)
     ref, ref_events = reference(P, initial_state(P, np.zeros(5)), np.zeros(5), times)
     h = open_plant(version)
-    fmu = run_cs(h, {"rho0": 0.0}, step, DROP_TIME)[:: int(round(0.01 / step))]
+    fmu = run_cs(h, {**MOTORS_OFF, "rho0": 0.0}, step, DROP_TIME)[:: int(round(0.01 / step))]
     events = fmu_events(h)
     kinds = [e.kind for e in ref_events]
     assert kinds.count("bounce") >= 3 and kinds[-1] == "rest", "the arm must bounce and settle"
@@ -92,7 +94,7 @@ def test_drop_cs_matches_event_location(open_plant, version: int, step: float) -
 def test_rest_on_stop_60_s(open_plant, version: int) -> None:
     """On the lower stop with the motors off for 60 s: the angle stays on it exactly, no event."""
     h = open_plant(version)
-    fmu = run_cs(h, {"eps0": P["eps_min"]}, 0.01, 60.0)
+    fmu = run_cs(h, {**MOTORS_OFF, "eps0": P["eps_min"]}, 0.01, 60.0)
     assert (fmu[:, 0] == P["eps_min"]).all() and (fmu[:, 3] == 0.0).all()
     assert [e.kind for e in fmu_events(h)] == ["rest"]  # the initial contact, at t = 0
 
@@ -174,7 +176,7 @@ def test_drop_me_fmpy_cvode_matches_event_location(fmus: dict[int, str], version
 
     res = simulate_fmu(fmus[version], fmi_type="ModelExchange", solver="CVode", relative_tolerance=1e-10,
                        stop_time=DROP_TIME, output_interval=0.01, debug_logging=True, logger=logger,
-                       output=["elevation", "elevation_rate"])
+                       start_values=MOTORS_OFF, output=["elevation", "elevation_rate"])
     _, ref_events = reference(P, initial_state(P, np.zeros(5)), np.zeros(5), np.array([0.0, DROP_TIME]))
     events = [StopEvent(float(m[1]), 0, m[4], float(m[5]), float(m[6]))
               for m in (EVENT.search(text) for text in messages) if m]
@@ -260,7 +262,7 @@ def test_drop_me_hand_written_event_loop(open_plant, version: int) -> None:
     """The hand-written importer at 1 ms: the reference's events to 1e-8 s, on the stop exactly."""
     h = open_plant(version, "me")
     h.fmu.setDebugLogging(True, [])
-    h.initialize({})
+    h.initialize(MOTORS_OFF)
     out = np.array(EventLoop(h).run(DROP_TIME, 1e-3))
     _, ref_events = reference(P, initial_state(P, np.zeros(5)), np.zeros(5), np.array([0.0, DROP_TIME]))
     assert_same_events(fmu_events(h), ref_events)
@@ -373,6 +375,8 @@ def test_fmi3_cs_early_return_at_each_event(fmus: dict[int, str]) -> None:
     fmu = FMU3Slave(guid=md.guid, unzipDirectory=directory, modelIdentifier=md.coSimulation.modelIdentifier,
                     instanceName="early")
     fmu.instantiate(earlyReturnAllowed=True)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu.setFloat64([vr[name] for name in MOTORS_OFF], list(MOTORS_OFF.values()))
     fmu.enterInitializationMode(startTime=0.0)
     fmu.exitInitializationMode()
     t, returns = 0.0, []
@@ -407,7 +411,7 @@ def test_stiff_parameters_keep_rk4_stable_and_the_angles_within_the_stops(open_p
     elevation stays within its stops with its rate near b_e's terminal rate."""
     p = {**P, **STIFF_CASE}
     h = open_plant(version)
-    h.initialize(STIFF_CASE)
+    h.initialize({**MOTORS_OFF, **STIFF_CASE})
     names = ["elevation", "pitch", "travel", "elevation_rate", "pitch_rate", "travel_rate"]
     (first, _), (second, inputs) = STIFF_STEPS
     x, contact, _ = integrate(p, initial_state(p, np.zeros(5)), (FREE, FREE), np.zeros(5), 0.0, first)

@@ -85,13 +85,20 @@ def c_name(name: str) -> str:
     return name.replace("(", "_").replace(")", "")
 
 
+#: the inputs that start at the nominal set's hover voltage (the table gives them no start)
+HOVER_INPUTS = ("V_f", "V_b")
+
+
 def load_model(table: Path = TABLE) -> Model:
-    """The table, with physical start values from `models/nominal.toml`."""
+    """The table, with physical start values from `models/nominal.toml`: its parameters, and its
+    hover voltage (paper Eq. 2) for the motor voltages."""
     nominal = load_parameter_set("nominal")
     rows = []
     for v in load_table(table):
         if v.causality == "parameter" and v.start is None:
             v = Variable(**{**v.__dict__, "start": float(nominal[v.name])})
+        elif v.name in HOVER_INPUTS and v.start is None:
+            v = Variable(**{**v.__dict__, "start": float(nominal.u0)})
         rows.append(v)
     digest = hashlib.sha256(repr(rows).encode()).hexdigest()
     token = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "heli3dof:" + digest)) + "}"
