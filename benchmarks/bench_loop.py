@@ -5,7 +5,7 @@
 Every entry runs the paper's experiment on the same FMU (our FMI 2 `Heli3DoF.fmu`), with the
 same communication step (Ts = 1 ms) and horizon (60 s; `--quick`: 5 s): nominal parameters,
 hover start, observer on, exact compensation, a 0.647 N m wind step at 2 s, encoder
-quantisation. The entries (see README.md for what each one times):
+quantisation. The entries (see benchmarks/README.md for what each one times):
 
 - `ours`: `heli3dof.sim.master.run_loop` with `FMUPlant`, recording every signal of SIGNALS;
 - `plain_fmpy`: the loop a user writes from fmpy's examples (FMU2Slave.setReal/doStep/getReal

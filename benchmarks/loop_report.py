@@ -257,7 +257,7 @@ def report_lines(figures: dict[str, dict[str, Any]], targets: list[dict[str, Any
 
 
 def markdown(results: dict[str, Any]) -> str:
-    """benchmarks/results.md: the tables the README quotes."""
+    """benchmarks/results.md: the tables benchmarks/README.md quotes."""
     m, figures = results["machine"], results["figures"]
     lines = [
         "# Benchmark results", "",

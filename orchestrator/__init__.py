@@ -9,7 +9,7 @@ The Python API (docs/api.md)::
     d.to_ss().servo_loop, d.margins()
 
 Installed and imported as `heli3dof` (the source folder is orchestrator/). Its subpackages, in
-the order the data flows (each imports only those before it; README, "What is here"): `model`
+the order the data flows (each imports only those before it; docs/development.md): `model`
 (variable table, parameter sets, equations), `fmu` (building and reading the FMU), `controller`
 (LQ servo and observer design), `blocks` (the discrete-time blocks), `sim` (the master loop, its
 native kernel, the plant handle), `config` (scenario and study files), `output` (result files,
