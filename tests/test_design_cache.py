@@ -7,6 +7,8 @@ checked against Python's own record of what a design imports (sys.modules in a f
 
 from __future__ import annotations
 
+import json
+import shutil
 import subprocess
 import sys
 from collections.abc import Callable
@@ -101,3 +103,26 @@ def test_a_design_cached_before_a_comment_edit_is_reused(monkeypatch: pytest.Mon
     lq_servo(model, sample_time=2e-3)
     assert len(list(tmp_path.glob("*.pickle"))) == 2
     design_cache._salt.cache_clear()
+
+
+def test_the_noted_version_is_reused_only_while_the_files_are_the_same(monkeypatch: pytest.MonkeyPatch,
+                                                                      tmp_path: Path) -> None:
+    """code_version notes its result beside the cache; a note whose files' bytes still match is
+    used as it is, an edit of any of those files (here a comment) makes it work the version out
+    again (the same version: a comment), an edit of the code a different one."""
+    copy = tmp_path / "heli3dof"
+    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__", "*.so", "_data"))
+    monkeypatch.setattr(design_cache, "PACKAGE", copy)
+    monkeypatch.setattr(design_cache, "CACHE", tmp_path / "cache")
+    first = code_version("controller.servo")
+    assert first == code_version("controller.servo", lambda p: p.read_text())
+    note = tmp_path / "cache" / "code-controller.servo.json"
+    noted = json.loads(note.read_text())
+    assert "model.linear" in noted["modules"] and "controller.systems" not in noted["modules"]
+    note.write_text(json.dumps({**noted, "version": "noted"}))
+    assert code_version("controller.servo") == "noted"  # the files are as noted: not parsed again
+    servo = copy / "controller" / "servo.py"
+    servo.write_text(servo.read_text() + "\n# a comment\n")
+    assert code_version("controller.servo") == first
+    servo.write_text(servo.read_text().replace("DEFAULT_R = 0.05 *", "DEFAULT_R = 0.06 *", 1))
+    assert code_version("controller.servo") != first

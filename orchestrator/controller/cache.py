@@ -18,6 +18,7 @@ from __future__ import annotations
 import ast
 import functools
 import hashlib
+import json
 import os
 import pickle
 import platform
@@ -74,15 +75,14 @@ def _imports(tree: ast.Module, module: str, is_package: bool) -> set[str]:
         here = here[:-1]
     for node in _run_time_nodes(tree):
         if isinstance(node, ast.ImportFrom):
-            if node.level:
-                parts = here[:len(here) - node.level + 1] if node.level > 1 else list(here)
-            elif (node.module or "").split(".")[0] == "heli3dof":
-                parts = []
+            dotted = node.module.split(".") if node.module else []
+            if node.level:  # from .x (level 1: this package), from ..x (its parent), ...
+                target = here[:len(here) - node.level + 1] + dotted
+            elif dotted[:1] == ["heli3dof"]:
+                target = dotted[1:]
             else:
                 continue
-            target = [*parts, *(node.module or "").split(".")] if node.module else parts
-            target = target[1:] if not node.level else target
-            name = ".".join(p for p in target if p)
+            name = ".".join(target)
             found.add(name)
             found.update(f"{name}.{a.name}".lstrip(".") for a in node.names)
         elif isinstance(node, ast.Import):
@@ -91,12 +91,50 @@ def _imports(tree: ast.Module, module: str, is_package: bool) -> set[str]:
     return {m for m in found if _source(m) is not None}
 
 
-def code_version(module: str, read: Callable[[Path], str] = lambda p: p.read_text()) -> str:
+def _read(path: Path) -> str:
+    return path.read_text()
+
+
+def code_version(module: str, read: Callable[[Path], str] = _read) -> str:
     """A digest of the code of heli3dof module `module` (dotted, relative to the package: e.g.
     `controller.servo`) and of every heli3dof module it imports, directly or not, and of the
     packages they are in: their syntax trees without docstrings, so that comments, docstrings and
-    layout do not count. `read` gives a file's text (tests hand it an edited copy)."""
-    return _digest(_closure(module, read))
+    layout do not count. `read` gives a file's text (tests hand it an edited copy).
+
+    Parsing them takes some 30 ms, so the digest of the files as they are is noted beside the
+    cache (`code-<module>.json`: the modules, a hash of their bytes, the version) and reused
+    while those bytes are the same (a changed import changes the bytes of its file)."""
+    if read is not _read:
+        return _digest(_closure(module, read))
+    note = CACHE / f"code-{module or 'heli3dof'}.json"
+    try:
+        known = json.loads(note.read_text())
+        if _bytes_hash(known["modules"]) == known["bytes"]:
+            return str(known["version"])
+    except Exception:  # missing, unreadable, or a module gone: work it out
+        pass
+    trees = _closure(module, read)
+    version = _digest(trees)
+    try:
+        CACHE.mkdir(parents=True, exist_ok=True)
+        tmp = note.with_name(f".{note.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps({"modules": sorted(trees), "bytes": _bytes_hash(sorted(trees)),
+                                   "version": version}))
+        os.replace(tmp, note)
+    except OSError:
+        pass
+    return version
+
+
+def _bytes_hash(modules: list[str]) -> str:
+    """A hash of the files of `modules` as they are on disk (OSError if one is gone)."""
+    h = hashlib.sha256()
+    for name in modules:
+        path = _source(name)
+        if path is None:
+            raise OSError(f"no module {name}")
+        h.update(name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
 
 
 def _closure(module: str, read: Callable[[Path], str]) -> dict[str, str]:
