@@ -27,7 +27,7 @@ import fmpy
 from ..errors import FMUError
 from ..model.params import load_parameter_set
 from ..model.variables import TABLE, Variable, load_table
-from ..paths import FMU_BUILD, FMU_SRC
+from ..paths import FMU_BUILD, FMU_SHIPPED, FMU_SRC
 from ..version import __version__
 from .platforms import LINUX_AARCH64, LINUX_X86_64, WINDOWS_X86_64, Platform, fmu_platforms, host, select
 
@@ -85,13 +85,20 @@ def c_name(name: str) -> str:
     return name.replace("(", "_").replace(")", "")
 
 
+#: the inputs that start at the nominal set's hover voltage (the table gives them no start)
+HOVER_INPUTS = ("V_f", "V_b")
+
+
 def load_model(table: Path = TABLE) -> Model:
-    """The table, with physical start values from `models/nominal.toml`."""
+    """The table, with physical start values from `models/nominal.toml`: its parameters, and its
+    hover voltage (paper Eq. 2) for the motor voltages."""
     nominal = load_parameter_set("nominal")
     rows = []
     for v in load_table(table):
         if v.causality == "parameter" and v.start is None:
             v = Variable(**{**v.__dict__, "start": float(nominal[v.name])})
+        elif v.name in HOVER_INPUTS and v.start is None:
+            v = Variable(**{**v.__dict__, "start": float(nominal.u0)})
         rows.append(v)
     digest = hashlib.sha256(repr(rows).encode()).hexdigest()
     token = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "heli3dof:" + digest)) + "}"
@@ -502,9 +509,14 @@ def lacks_platforms(fmu: Path) -> bool:
     return any(p.name not in carried for p in select(None)[0])
 
 
-def ensure_fmus(out: Path = FMU_BUILD) -> dict[int, Path]:
-    """The built FMUs, (re)built first when missing, older than their sources or without a
-    platform that can be built here."""
+def ensure_fmus(out: Path | None = None) -> dict[int, Path]:
+    """The built FMUs: a wheel's as they are; else those in `out` (default build/fmu), (re)built
+    first when missing, older than their sources or without a platform that can be built here."""
+    if out is None:
+        shipped = {2: FMU_SHIPPED / FMI2_NAME, 3: FMU_SHIPPED / FMI3_NAME}
+        if all(p.is_file() for p in shipped.values()):
+            return shipped
+        out = FMU_BUILD
     fmus = {2: Path(out) / FMI2_NAME, 3: Path(out) / FMI3_NAME}
     if not all(p.exists() for p in fmus.values()) or any(_inputs_newer_than(p) or lacks_platforms(p)
                                                           for p in fmus.values()):
