@@ -11,6 +11,8 @@ quantisation. The entries (see benchmarks/README.md for what each one times):
 - `ours_state_space`: the same with the servo given as a user's state space (the LQ servo as a
   python-control StateSpace), composed into the kernel's map; checked to give ours bitwise;
 - `ours_python_pid`: the same with the PID object of scenarios/controllers/pid.py (numpy path);
+- `ours_tracking`: the same experiment under the tracking servo (plan at rest), and
+  `ours_tracking_moving` flying 3 rad of travel back and forth (the plan evaluated every chunk);
 - `plain_fmpy`: the loop a user writes from fmpy's examples (FMU2Slave.setReal/doStep/getReal
   with lists), the controller as one numpy product of the same composed matrix as ours; checked
   to give our trajectory to 1e-12 rad (it gives it bitwise);
@@ -85,6 +87,7 @@ from .loop_harness import (
     make_context,
     ours_once,
     paper_loop,
+    scenario_once,
 )
 from .loop_report import (
     RATIOS,
@@ -155,6 +158,32 @@ def ours_python_pid(ctx: Context) -> Bench:
                  "recorded",
                  "run_loop, in process (setup as ours)", ctx.steps,
                  once=lambda: ours_once(ctx, "auto", lambda: PythonController(pid())))
+
+
+def ours_tracking(ctx: Context) -> Bench:
+    """The same experiment under the tracking servo (paper-exact.toml with controller.type =
+    "tracking"): its plan (here at rest) enters the kernel's map as time signals."""
+    return Bench("ours_tracking", "run_loop, in process, the native kernel, the tracking servo "
+                 "(controller.type = tracking: the plan's time signals, the deviation servo and observer) "
+                 "on the same experiment, every signal recorded", "run_loop, in process (setup as ours)",
+                 ctx.steps,
+                 once=lambda: scenario_once(ctx, {"controller.type": "tracking"}),
+                 min_repeats=SUMMARY_REPEATS if ctx.repeats > 1 else 0)
+
+
+def ours_tracking_moving(ctx: Context) -> Bench:
+    """The tracking servo flying half a turn of travel back and forth the whole horizon: the plan
+    is evaluated in every chunk (its cost, beside the kernel's)."""
+    period = 20.0
+    times = [period * (i + 0.5) / 2.0 for i in range(max(1, int(ctx.horizon / (period / 2))))]
+    values = [3.0 if i % 2 == 0 else 0.0 for i in range(len(times))]
+    changes = {"controller.type": "tracking", "reference.travel": {"type": "steps", "times": times,
+                                                                   "values": values}}
+    return Bench("ours_tracking_moving", "run_loop, in process, the tracking servo flying 3 rad of travel "
+                 "back and forth (a move every 10 s: the plan moving most of the time), every signal "
+                 "recorded",
+                 "run_loop, in process (setup as ours)", ctx.steps,
+                 once=lambda: scenario_once(ctx, changes))
 
 
 # --- entries: runs in lockstep ------------------------------------------------------------------
@@ -301,9 +330,10 @@ def process_figures(ctx: Context, quick: bool, log: Callable[[str], None]) -> di
 
 #: The entries, in the order they run and are reported.
 ENTRIES: tuple[BenchFactory, ...] = (
-    ours, ours_state_space, ours_python, ours_python_pid, plain_fmpy_blocks, plain_fmpy, plain_fmpy_fast,
-    simulate, fmu_alone, c_driver, c_replay, python_control, lockstep_64, lockstep_64_summary,
-    lockstep_256_summary, fresh_memory_64, fresh_memory_64_numpy,
+    ours, ours_state_space, ours_tracking, ours_tracking_moving, ours_python, ours_python_pid,
+    plain_fmpy_blocks, plain_fmpy, plain_fmpy_fast, simulate, fmu_alone, c_driver, c_replay,
+    python_control, lockstep_64, lockstep_64_summary, lockstep_256_summary, fresh_memory_64,
+    fresh_memory_64_numpy,
 )
 
 

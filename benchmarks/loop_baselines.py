@@ -119,8 +119,8 @@ def _plain_once(ctx: Context, name: str, loop: Callable[..., np.ndarray], contro
 def _check_plain(ctx: Context, data: np.ndarray, tolerance: float, what: str) -> dict[str, Any]:
     assert ctx.reference is not None
     out = compare(ctx.reference, data, list(SIGNALS), tolerance, what)
-    n = min(len(data), len(ctx.reference.data))
-    out["max_abs_diff_all_signals"] = float(np.max(np.abs(ctx.reference.data[:n] - data[:n])))
+    n, m = min(len(data), len(ctx.reference.data)), data.shape[1]  # the plain loops record the first 31
+    out["max_abs_diff_all_signals"] = float(np.max(np.abs(ctx.reference.data[:n, :m] - data[:n])))
     out["w_d_est_final"] = float(data[-1, COLUMN["w_d_est"]])
     return out
 

@@ -101,6 +101,26 @@ def ours_once(ctx: Context, engine: str = "auto", controller: Callable[[], Any] 
     return Sample(t2 - t1, t1 - t0, result)
 
 
+def scenario_once(ctx: Context, changes: dict[str, Any], engine: str = "native") -> Sample:
+    """One run of the paper's experiment as the shipped scenario gives it (paper-exact.toml, the
+    wind step moved to ONSET, the horizon), with `changes` (e.g. another controller type)."""
+    from heli3dof.config.scenario_schema import load_scenario
+    from heli3dof.experiment.build import build_loop
+
+    scenario = load_scenario("paper-exact", {"stop_time": ctx.horizon, "disturbance.0.time": ONSET,
+                                             **changes})
+    loop = build_loop(scenario)
+    t0 = time.perf_counter()
+    plant = FMUPlant(ctx.fmu, ctx.params, initial_inputs=ctx.hover)
+    t1 = time.perf_counter()
+    result = run_loop(plant, loop, engine=engine)
+    t2 = time.perf_counter()
+    plant.close()
+    if result.status != "ok":
+        raise RuntimeError(f"the run ended '{result.status}': {result.message}")
+    return Sample(t2 - t1, t1 - t0, result)
+
+
 def make_context(horizon: float, repeats: int, workdir: Path) -> Context:
     """Build (if needed) and extract the FMU, design the controller, run ours once."""
     fmu = resolve_fmu("builtin")

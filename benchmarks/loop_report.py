@@ -83,6 +83,9 @@ TARGETS = (
     Target("lockstep_256_vs_64", "256 runs in lockstep no slower per run-step than 64 (both summary only; "
            "256 / 64, median of the rounds' paired ratios; equal costs, so within 2 %: targets.md)",
            "lockstep_256_summary", "lockstep_64_summary", "us_per_step", "<=", 1.02, paired=True),
+    Target("tracking_vs_ours", "the tracking servo in the native kernel within 1.2x the paper servo's time "
+           "per step, on the paper's experiment (median of the rounds' paired ratios)", "ours_tracking",
+           "ours", "us_per_step", "<=", 1.2, paired=True),
     Target("state_space_vs_ours", "a user's state space of the LQ servo's size in the native kernel within "
            "1.2x the LQ servo's time per step (median of the rounds' paired ratios)", "ours_state_space",
            "ours", "us_per_step", "<=", 1.2, paired=True),
@@ -106,6 +109,7 @@ RATIOS = (
     ("plain_fmpy_over_plain_fmpy_fast", "plain_fmpy", "plain_fmpy_fast", "us_per_step"),
     ("ours_python_over_ours", "ours_python", "ours", "us_per_step"),
     ("ours_python_pid_over_plain_fmpy", "ours_python_pid", "plain_fmpy", "us_per_step"),
+    ("ours_tracking_moving_over_ours", "ours_tracking_moving", "ours", "us_per_step"),
     ("ours_python_pid_over_ours", "ours_python_pid", "ours", "us_per_step"),
     ("simulate_fmu_over_ours_loop_only", "simulate_fmu", "ours", "us_per_step"),
     ("ours_over_fmu_alone", "ours", "fmu_alone", "us_per_step"),

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-N_SIGNALS = 31  # heli3dof.sim.loop.SIGNALS, in its order
+N_SIGNALS = 31  # the first 31 of heli3dof.sim.loop.SIGNALS, in its order (not the tracking servo's plan)
 
 
 @dataclass(frozen=True)

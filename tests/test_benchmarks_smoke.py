@@ -11,13 +11,14 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-FIGURES = ("ours", "ours_state_space", "ours_python", "ours_python_pid", "plain_fmpy", "plain_fmpy_fast",
-           "plain_fmpy_blocks", "simulate_fmu", "fmu_alone", "c_driver", "c_replay", "python_control",
-           "lockstep_64", "lockstep_64_summary", "lockstep_256_summary")
+FIGURES = ("ours", "ours_state_space", "ours_tracking", "ours_tracking_moving", "ours_python",
+           "ours_python_pid", "plain_fmpy", "plain_fmpy_fast", "plain_fmpy_blocks", "simulate_fmu",
+           "fmu_alone", "c_driver", "c_replay", "python_control", "lockstep_64", "lockstep_64_summary",
+           "lockstep_256_summary")
 OPTIONAL = ("c_driver", "c_replay")  # need a C compiler
 TARGETS = ("ours_vs_plain_fmpy", "ours_vs_fmu_alone", "lockstep_vs_plain_fmpy", "lockstep_256_vs_64",
-           "state_space_vs_ours", "ours_vs_simulate_fmu", "run_24h_peak_rss", "long_run_peak_growth",
-           "whole_process_vs_plain_script", "batch_10000_pss")
+           "tracking_vs_ours", "state_space_vs_ours", "ours_vs_simulate_fmu", "run_24h_peak_rss",
+           "long_run_peak_growth", "whole_process_vs_plain_script", "batch_10000_pss")
 
 
 @pytest.fixture(scope="module")

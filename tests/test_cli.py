@@ -16,7 +16,10 @@ from fmpy.util import read_csv
 
 from heli3dof.cli import main
 from heli3dof.paths import SCENARIOS
-from heli3dof.sim.loop import SIGNALS
+from heli3dof.sim.loop import PLAN_SIGNALS, SIGNALS
+
+#: what a run of the paper's servo writes with output.signals = "all" (the plan: the tracking servo's)
+WRITTEN = [name for name in SIGNALS if name not in PLAN_SIGNALS]
 
 SHORT = """
 name = "short"
@@ -85,7 +88,7 @@ def test_summary_of_a_run_without_disturbance_says_so(tmp_path: Path, capsys: py
 def test_csv_reads_back_with_fmpy(short_run: tuple[Path, str]):
     folder, _ = short_run
     traj = read_csv(folder / "signals.csv")
-    assert list(traj.dtype.names) == list(SIGNALS)
+    assert list(traj.dtype.names) == WRITTEN
     assert len(traj) == 1501
     np.testing.assert_allclose(traj["time"][[0, -1]], [0.0, 1.5])
     assert traj["w_d"][traj["time"] >= 0.5].min() == 0.647 and traj["w_d"][traj["time"] < 0.5].max() == 0.0
@@ -96,7 +99,7 @@ def test_mat_file_holds_signals_units_and_status(short_run: tuple[Path, str]):
     folder, _ = short_run
     mat = scipy.io.loadmat(folder / "signals.mat", squeeze_me=True, struct_as_record=False)
     csv = read_csv(folder / "signals.csv")
-    for name in SIGNALS:
+    for name in WRITTEN:
         np.testing.assert_array_equal(mat[name], csv[name])  # CSV is exact (shortest repr)
     assert mat["units"].elevation == "rad" and mat["units"].w_d == "N.m" and mat["units"].V_f == "V"
     assert mat["info"].status == "ok"

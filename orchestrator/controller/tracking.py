@@ -31,15 +31,18 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.interpolate import PPoly
 
 from ..errors import DesignError
 from ..model.params import ParameterSet, hover_voltage
 from .discrete import DEFAULT_SAMPLE_TIME, check_sample_time
 from .flatness import gravity_torque, inverse
 from .profiles import DEGREE, pieces
+
+if TYPE_CHECKING:  # scipy.interpolate is imported where a plan is made (`heli3dof run` stays light)
+    from scipy.interpolate import PPoly
 
 AXES = ("elevation", "travel")
 #: Defaults of the limits: pitch (rad), voltage margin (V), distance from the elevation stops (rad).
@@ -211,6 +214,8 @@ class _Segment:
             c[DEGREE + 1 - len(cj):, j] = cj[::-1]
         c[DEGREE, -1] = self.move.height
         x = np.concatenate([[self.breaks[0] - 1.0], self.breaks, [self.breaks[-1] + 1.0]])
+        from scipy.interpolate import PPoly
+
         self.poly = PPoly(c, x)
 
 
@@ -226,6 +231,8 @@ def _taylor_shift(c: np.ndarray, d: float) -> np.ndarray:
 
 def _merge(initial: float, segments: list[_Segment]) -> PPoly:
     """One piecewise polynomial of `initial` plus all segments of an axis."""
+    from scipy.interpolate import PPoly
+
     if not segments:
         return PPoly(np.array([[initial]]), np.array([0.0, 1.0]))
     b = np.unique(np.concatenate([s.breaks for s in segments]))
