@@ -130,12 +130,11 @@ def run(scenario: ScenarioLike, set: Mapping[str, Any] | None = None) -> Result:
     """Run a scenario (path, shipped name, dict or `Scenario`, with `set` changes) against its
     plant FMU (built on first use). Nothing is written; `Result.save` writes the files."""
     from .experiment.run import run_scenario
-    from .sim.metrics import compute_metrics
 
     s = load_scenario(scenario, set)
     start = _time.perf_counter()
     r = run_scenario(s)
-    return Result(s, r, compute_metrics(r), _time.perf_counter() - start)
+    return Result(s, r, r.metrics, _time.perf_counter() - start)  # the metrics of every sample
 
 
 def design(source: ScenarioLike | None = None, set: Mapping[str, Any] | None = None, *,

@@ -71,32 +71,51 @@ def _run(args: argparse.Namespace) -> int:
                                         into=tmp)
     except OSError as exc:
         raise Heli3DoFError(f"cannot write the results into {args.out}: {exc}") from None
-    print(summary_text(scenario.name, metrics, wall, disturbed=bool(scenario.disturbances)))
+    print(summary_text(scenario.name, metrics, wall))
     for note in result.notes:
         print(f"  note: {note}")
     print(f"  files: {folder}{os.sep}")
     return 0 if result.status == "ok" else 1
 
 
-def summary_text(name: str, m: Metrics, wall: float, disturbed: bool = True) -> str:
-    """The few lines `heli3dof run` prints about a run (`disturbed`: the scenario applies a
-    disturbance torque; without one the figures are of the whole run)."""
+def summary_text(name: str, m: Metrics, wall: float) -> str:
+    """The lines `heli3dof run` prints about a run: the status (with the stops it lay on and the
+    time saturated), the tracking figures of each reference change, the disturbance figures
+    (only when a disturbance torque acts) and the whole-run figures (heli3dof.sim.metrics)."""
     def num(v: float | None, unit: str, fmt: str = ".4g") -> str:
         return "n/a" if v is None or not math.isfinite(v) else f"{v:{fmt}} {unit}"
 
-    lines = [f"{name}: {m.status}, t_end {m.t_end:g} s ({wall:.2f} s wall)"]
+    def secs(v: float | None, missing: str) -> str:
+        return missing if v is None else num(v, "s")
+
+    limits = m.limits()
+    status = f"{m.status}, {limits};" if limits else f"{m.status},"
+    lines = [f"{name}: {status} t_end {m.t_end:g} s ({wall:.2f} s wall)"]
     if m.message:
         lines.append(f"  {m.message}")
-    settle = "not settled" if m.settling_time is None else num(m.settling_time, "s")
-    onset = f"disturbance onset {m.onset:g} s" if disturbed else "no disturbance torque (figures from t = 0)"
+    for c in m.tracking:
+        lines += [
+            f"  {c.axis} step {c.initial:g} -> {c.final:g} rad at {c.start:g} s: rise time "
+            f"{secs(c.rise_time, 'not reached')}, settling time {secs(c.settling_time, 'not settled')} "
+            f"(band {num(c.settling_band, 'rad', '.3g')}), overshoot {num(c.overshoot, '%', '.3g')}",
+            f"    steady-state error {num(c.steady_state_error, 'rad')}, RMS error {num(c.rms_error, 'rad')}",
+            f"    peak |pitch| {num(c.peak_pitch, 'rad')}, peak |voltage| {num(c.peak_voltage, 'V')}, "
+            f"saturated {c.time_saturated:g} s, on a stop {c.time_on_stop:g} s"]
+    if m.onset is not None:
+        settle = "not settled" if m.settling_time is None else num(m.settling_time, "s")
+        lines += [
+            f"  disturbance onset {m.onset:g} s; peak elevation deviation "
+            f"{num(m.peak_elevation_deviation, 'rad')} at {num(m.peak_time, 's')} "
+            f"(dip {num(m.elevation_dip, 'rad')})",
+            f"  settling time {settle} (band {num(m.settling_band, 'rad', '.3g')})",
+            f"  final w_d estimate {num(m.final_w_d_est, 'N.m')} (applied {num(m.final_w_d, 'N.m')})"]
     lines += [
-        f"  {onset}; peak elevation deviation "
-        f"{num(m.peak_elevation_deviation, 'rad')} at {num(m.peak_time, 's')} "
-        f"(dip {num(m.elevation_dip, 'rad')})",
-        f"  settling time {settle} (band {num(m.settling_band, 'rad', '.3g')})",
-        f"  final w_d estimate {num(m.final_w_d_est, 'N.m')} (applied {num(m.final_w_d, 'N.m')})",
-        f"  peak |voltage| {num(m.peak_voltage, 'V')}, saturated {m.time_saturated:g} s",
-    ]
+        f"  whole run: max |elevation error| {num(m.max_elevation_deviation, 'rad')} at "
+        f"{num(m.max_elevation_deviation_time, 's')}, max |travel error| "
+        f"{num(m.max_travel_deviation, 'rad')} at {num(m.max_travel_deviation_time, 's')}, "
+        f"max |pitch| {num(m.max_pitch, 'rad')}",
+        f"  peak |voltage| {num(m.peak_voltage, 'V')}, saturated {m.time_saturated:g} s, "
+        f"on a stop {m.time_on_stop:g} s"]
     return "\n".join(lines)
 
 

@@ -26,7 +26,7 @@ from .output.results import write_json, write_scenario_run
 from .output.run_folder import make_folder
 from .paths import SCENARIOS
 from .sim.loop import Result
-from .sim.metrics import Metrics, compute_metrics
+from .sim.metrics import Metrics
 
 MODES = ("off", "eq14", "exact")
 LABELS = {"off": "no compensation", "eq14": "paper Eq. (14)", "exact": "exact compensation"}
@@ -45,15 +45,19 @@ def run_one(name: str, out: Path, folder: Path = SCENARIOS) -> tuple[Result, Met
     start = time.perf_counter()
     result = run_scenario(scenario)
     wall = time.perf_counter() - start
-    metrics = compute_metrics(result)
+    metrics = result.metrics  # of every sample, computed while the run went
     write_scenario_run(out, scenario, result, metrics, wall)
     return result, metrics, wall
 
 
+def _cell(v: float | None, fmt: str, width: int) -> str:
+    return f"{'-':>{width}}" if v is None else f"{v:>{width}{fmt}}"
+
+
 def _row(name: str, m: Metrics, wall: float) -> str:
-    settle = "-" if m.settling_time is None else f"{m.settling_time:.2f}"
-    return (f"{name:<16} {m.status:<8} {m.elevation_dip:>10.4f} {m.peak_time:>9.3f} {settle:>9} "
-            f"{m.final_w_d_est:>10.4f} {m.final_w_d:>10.4f} {m.peak_voltage:>8.2f} {wall:>7.2f}")
+    return (f"{name:<16} {m.status:<8} {_cell(m.elevation_dip, '.4f', 10)} {_cell(m.peak_time, '.3f', 9)} "
+            f"{_cell(m.settling_time, '.2f', 9)} {_cell(m.final_w_d_est, '.4f', 10)} "
+            f"{_cell(m.final_w_d, '.4f', 10)} {m.peak_voltage:>8.2f} {wall:>7.2f}")
 
 
 HEADER = (f"{'run':<16} {'status':<8} {'dip [rad]':>10} {'at [s]':>9} {'settle':>9} "
@@ -61,17 +65,19 @@ HEADER = (f"{'run':<16} {'status':<8} {'dip [rad]':>10} {'at [s]':>9} {'settle':
 UNITS = (f"{'':<16} {'':<8} {'':>10} {'':>9} {'[s]':>9} {'[N.m]':>10} {'[N.m]':>10} {'[V]':>8} {'[s]':>7}")
 
 
-TRACKING_HEADER = (f"{'run':<16} {'status':<8} {'peak ε err':>11} {'ε settle':>9} {'peak λ err':>11} "
-                   f"{'λ final err':>12} {'|V| max':>8} {'wall':>7}\n"
-                   f"{'':<16} {'':<8} {'[rad]':>11} {'[s]':>9} {'[rad]':>11} {'[rad]':>12} "
-                   f"{'[V]':>8} {'[s]':>7}")
+TRACKING_HEADER = (f"{'run':<16} {'status':<8} {'step':<16} {'rise':>7} {'settle':>7} {'over':>6} "
+                   f"{'ss err':>9} {'|ρ| max':>8} {'|V| max':>8} {'wall':>6}  limits\n"
+                   f"{'':<16} {'':<8} {'[rad]':<16} {'[s]':>7} {'[s]':>7} {'[%]':>6} {'[rad]':>9} "
+                   f"{'[rad]':>8} {'[V]':>8} {'[s]':>6}")
 
 
-def _tracking_row(name: str, r: Result, m: Metrics, wall: float) -> str:
-    settle = "-" if m.settling_time is None else f"{m.settling_time:.2f}"
-    travel_error = r["travel_ref"] - r["travel"]
-    return (f"{name:<16} {m.status:<8} {m.peak_elevation_deviation:>11.4f} {settle:>9} "
-            f"{abs(travel_error).max():>11.4f} {travel_error[-1]:>12.2e} {m.peak_voltage:>8.2f} {wall:>7.2f}")
+def _tracking_rows(name: str, m: Metrics, wall: float) -> list[str]:
+    """One line per reference change of the run (its tracking figures), the run's limits."""
+    return [f"{name:<16} {m.status:<8} {f'{c.axis} {c.initial:g}->{c.final:g}':<16} "
+            f"{_cell(c.rise_time, '.2f', 7)} {_cell(c.settling_time, '.2f', 7)} "
+            f"{_cell(c.overshoot, '.2f', 6)} "
+            f"{_cell(c.steady_state_error, '.2e', 9)} {_cell(m.max_pitch, '.4f', 8)} {m.peak_voltage:>8.2f} "
+            f"{wall:>6.2f}  {m.limits() or '-'}" for c in m.tracking]
 
 
 def run_demo(out: Path, scenarios: Path = SCENARIOS) -> bool:
@@ -90,8 +96,8 @@ def run_demo(out: Path, scenarios: Path = SCENARIOS) -> bool:
     print(TRACKING_HEADER)
     for name in TRACKING:
         runs[name] = run_one(name, out, scenarios)
-        result, m, wall = runs[name]
-        print(_tracking_row(name, result, m, wall), flush=True)
+        _, m, wall = runs[name]
+        print("\n".join(_tracking_rows(name, m, wall)), flush=True)
 
     def series(names: tuple[str, ...]) -> list[tuple[str, Result]]:
         return [(LABELS[n.split("-", 1)[1]], runs[n][0]) for n in names]
@@ -115,10 +121,10 @@ def run_demo(out: Path, scenarios: Path = SCENARIOS) -> bool:
     ok = True
     checks: dict[str, dict[str, float | bool]] = {}
     for case, names in (("wind", PAPER), ("clay", CLAY)):
-        dips = {m: runs[n][1].elevation_dip for m, n in zip(MODES, names, strict=True)}
+        dips = {m: _number(runs[n][1].elevation_dip) for m, n in zip(MODES, names, strict=True)}
         ratio = dips["exact"] / dips["off"] if dips["off"] > 0 else float("inf")
-        estimates = {m: runs[n][1].final_w_d_est for m, n in zip(MODES, names, strict=True)}
-        applied = runs[names[0]][1].final_w_d
+        estimates = {m: _number(runs[n][1].final_w_d_est) for m, n in zip(MODES, names, strict=True)}
+        applied = _number(runs[names[0]][1].final_w_d)
         worst = max(abs(e - applied) / applied for e in estimates.values())
         passed = ratio <= DIP_RATIO and worst <= ESTIMATE_TOLERANCE
         ok = ok and passed
@@ -141,13 +147,21 @@ def run_demo(out: Path, scenarios: Path = SCENARIOS) -> bool:
     return ok
 
 
+def _number(v: float | None) -> float:
+    """A disturbance figure of the paper's runs (they all have a disturbance: never None there)."""
+    return float("nan") if v is None else v
+
+
 def _write_summary(out: Path, runs: dict[str, tuple[Result, Metrics, float]],
                    checks: dict[str, dict[str, float | bool]]) -> None:
-    fields = list(next(iter(runs.values()))[1].to_dict())
+    """summary.csv: a row per run, a column per figure of any run (`Metrics.flat`), and summary.json."""
+    flat = {name: {"status": m.status, "message": m.message, **m.flat(), "limits": m.limits()}
+            for name, (_, m, _w) in runs.items()}
+    fields = list(dict.fromkeys(k for row in flat.values() for k in row))
     with atomic_file(out / "summary.csv") as f:
         f.write(",".join(["run", *fields, "wall_time"]) + "\n")
-        for name, (_, m, wall) in runs.items():
-            values = [("" if v is None else str(v)) for v in m.to_dict().values()]
+        for name, (_, _m, wall) in runs.items():
+            values = [("" if v is None else str(v)) for v in (flat[name].get(k) for k in fields)]
             f.write(",".join([name, *(v.replace(",", ";") for v in values), repr(wall)]) + "\n")
     write_json(out / "summary.json", {
         "runs": {name: {**m.to_dict(), "wall_time": wall} for name, (_, m, wall) in runs.items()},

@@ -70,16 +70,28 @@ def test_run_writes_every_file(short_run: tuple[Path, str]):
     assert "disturbance onset 0.5 s" in printed
 
 
-def test_summary_of_a_run_without_disturbance_says_so(tmp_path: Path, capsys: pytest.CaptureFixture[str]):
-    """A run without a disturbance torque has its figures from t = 0 (metrics: onset 0): the
-    summary says so rather than "disturbance onset 0 s"."""
+def test_summary_of_a_tracking_run_without_disturbance(tmp_path: Path, capsys: pytest.CaptureFixture[str]):
+    """A run without a disturbance torque but with an elevation step then a travel step prints a
+    line of figures per step (from each step's start) and no dip or disturbance settling time
+    (they would measure nothing); its metrics.json holds the same, the disturbance figures null."""
     scenario = tmp_path / "calm.toml"
     text = SHORT[:SHORT.index("[[disturbance]]")] + SHORT[SHORT.index("[output]"):]
-    scenario.write_text(text.replace('formats = ["csv", "mat", "json", "png", "svg"]', 'formats = ["csv"]'))
+    text = text.replace('formats = ["csv", "mat", "json", "png", "svg"]', 'formats = ["json"]')
+    steps = ('[reference.elevation]\ntype = "steps"\ntimes = [0.2]\nvalues = [0.05]\n\n'
+             '[reference.travel]\ntype = "steps"\ntimes = [0.8]\nvalues = [0.1]\n\n[output]')
+    text = text.replace("[output]", steps)
+    scenario.write_text(text)
     assert main(["run", str(scenario), "--out", str(tmp_path / "results")]) == 0
     printed = capsys.readouterr().out
-    assert "no disturbance torque (figures from t = 0); peak elevation deviation" in printed
-    assert "disturbance onset" not in printed
+    assert "elevation step 0 -> 0.05 rad at 0.2 s: rise time " in printed
+    assert "travel step 0 -> 0.1 rad at 0.8 s: rise time " in printed
+    assert "dip" not in printed and "disturbance onset" not in printed and "w_d estimate" not in printed
+    assert "whole run: max |elevation error| 0.05" in printed and "short: ok, t_end 1.5 s" in printed
+    m = json.loads((tmp_path / "results" / "short" / "metrics.json").read_text())
+    assert m["onset"] is None and m["elevation_dip"] is None and m["settling_time"] is None
+    assert [(c["axis"], c["start"], c["final"]) for c in m["tracking"]] == [("elevation", 0.2, 0.05),
+                                                                           ("travel", 0.8, 0.1)]
+    assert m["limits"] == "" and m["tracking"][0]["rms_error"] > 0  # (the slow servo rises in 10 s)
 
 
 def test_csv_reads_back_with_fmpy(short_run: tuple[Path, str]):
@@ -107,6 +119,7 @@ def test_metrics_json(short_run: tuple[Path, str]):
     m = json.loads((folder / "metrics.json").read_text())
     assert m["scenario"] == "short" and m["status"] == "ok" and m["onset"] == 0.5
     assert 0.0 < m["elevation_dip"] < 0.1 and m["t_end"] == 1.5 and m["wall_time"] > 0
+    assert m["tracking"] == [] and m["max_elevation_deviation"] == m["peak_elevation_deviation"]
 
 
 def test_installed_command_runs_a_shipped_scenario_subset(tmp_path: Path, fmus: dict[int, str]):

@@ -22,7 +22,7 @@ from heli3dof.config.study_schema import load_study
 from heli3dof.experiment.build import build_loop
 from heli3dof.sim.loop import COLUMN, Loop, Result
 from heli3dof.sim.master import run_loop, run_loops
-from heli3dof.sim.metrics import compute_metrics
+from heli3dof.sim.metrics import compute_metrics, metrics_spec
 from heli3dof.sim.plant import FMUPlant, resolve_fmu
 
 from .test_compiled import fmu, make_loop
@@ -76,7 +76,8 @@ def test_kernel_equals_python_on_every_scenario(path: Path, fmu_spec: str) -> No
     assert_same(python, native)
     assert python.status in ("ok", "diverged")  # identify-release.toml diverges at 3.9 s (pitch at pi/2)
     assert np.abs(python.data[:, ANGLES]).max() > 1e-4  # the loop moved
-    assert native.metrics == compute_metrics(native)  # on the fly == from the whole trajectory
+    # on the fly == from the whole trajectory
+    assert native.metrics == compute_metrics(native, metrics_spec(build_loop(scenario)))
 
 
 @pytest.mark.parametrize("path", STUDIES, ids=[p.stem for p in STUDIES])
@@ -119,7 +120,8 @@ def test_chunking_does_not_change_a_number(monkeypatch: pytest.MonkeyPatch, nois
     """Chunks of 7 samples (across the noise blocks, the rate limiter's recursion, the records)
     give the run of the default chunks, with every 3rd sample recorded."""
     whole = run_loops([fmu(name="w")], [make_loop(noise=noise, stop_time=9.0)], record_every=3)[0]
-    assert whole.metrics == compute_metrics(whole)  # the metrics of the samples kept
+    # the metrics of the samples kept
+    assert whole.metrics == compute_metrics(whole, metrics_spec(make_loop(noise=noise, stop_time=9.0)))
     monkeypatch.setattr(master, "CHUNK_MIN", 7)
     monkeypatch.setattr(master, "CHUNK_MAX", 7)
     for engine in ("native", "python"):
@@ -240,4 +242,33 @@ def test_summary_only_runs_keep_no_samples_and_the_same_metrics() -> None:
     recorded = run_loop(fmu(name="r"), make_loop(stop_time=3.0), engine="native")
     summary = run_loop(fmu(name="s"), make_loop(stop_time=3.0), SummaryRecorder(), engine="native")
     assert summary.data.shape == (0, len(sim_loop.SIGNALS))
-    assert summary.metrics == recorded.metrics == compute_metrics(recorded)
+    spec = metrics_spec(make_loop(stop_time=3.0))
+    assert summary.metrics == recorded.metrics == compute_metrics(recorded, spec)
+
+
+@pytest.mark.parametrize("every", [1, 4])
+def test_tracking_and_stop_figures_in_a_lockstep_group(every: int) -> None:
+    """Runs with different reference changes (none; two per axis; a rate-limited one) and stops in
+    one lockstep group: the kernel's tracking, whole-run and stop figures are the Python path's
+    bitwise, and those of the whole trajectory (of the samples kept)."""
+    from heli3dof.blocks.signals import Constant, RateLimited, Reference, Steps, step_signal
+
+    def loops() -> list[Loop]:
+        calm, busy, limited = (make_loop(stop_time=4.0) for _ in range(3))
+        calm.reference = Reference(Constant(0.0), Constant(0.0))
+        busy.reference = Reference(Steps([0.5, 2.0], [0.15, -0.05]), Steps([0.3, 2.5], [0.2, -0.1]))
+        limited.reference = Reference(Constant(0.02), RateLimited(step_signal(1.0, 0.3), 0.4))
+        for loop, low in zip((busy, limited), (-0.001, -0.554142), strict=True):
+            loop.stops = (low, 0.554142, -0.558505, 0.558505)  # the busy run "on a stop" below -1 mrad
+        return [calm, busy, limited]  # calm: no stops known
+
+    out = {e: run_loops([fmu(name=f"{e}{i}") for i in range(3)], loops(), record_every=every, engine=e)
+           for e in ("python", "native")}
+    for a, b, loop in zip(out["python"], out["native"], loops(), strict=True):
+        assert_same(a, b)
+        assert b.metrics == compute_metrics(b, master.metrics_spec(loop))
+    calm, busy, limited = out["native"]
+    assert [len(r.metrics.tracking) for r in (calm, busy, limited)] == [0, 4, 1]
+    assert busy.metrics.time_on_eps_min > 0  # the wind pushes it below -1 mrad
+    assert calm.metrics.time_on_stop == 0.0 and calm.metrics.max_elevation_deviation > 0.5
+    assert all(s.rms_error is not None for s in busy.metrics.tracking)

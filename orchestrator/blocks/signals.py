@@ -3,6 +3,8 @@
 Every signal has `step(t) -> float` (value at the sample time `t`, s, called with increasing `t`),
 a vectorised `sample(t_array) -> ndarray` giving the same values for the whole run at once
 (so the master can precompute), `reset()` and `state` (an array; empty for a stateless signal).
+The signals a reference can be made of also say, before the run, where their value changes
+(`changes()`: the run's figures measure the response to each change, `heli3dof.sim.metrics`).
 Values are in the unit of what they feed: rad for references, N m for disturbance torques, V for
 voltage excitations.
 """
@@ -51,6 +53,12 @@ class Signal:
         """Values at all sample times `t` (increasing), as one array."""
         raise NotImplementedError
 
+    def changes(self) -> list[tuple[float, float, float]] | None:
+        """The changes of the value a run starting at t = 0 sees, known in advance: (start s, from,
+        to) in time order, each a step or a monotone ramp between held levels; None when the
+        signal cannot say (it is not a reference's kind: noise, gusts)."""
+        return None
+
     def sampler(self) -> Callable[[np.ndarray], np.ndarray]:
         """A function that samples consecutive chunks of one time grid: called with `t[a:b]`,
         then `t[b:c]`, ..., it returns what `sample(t)` gives for them (the master's chunks).
@@ -78,6 +86,9 @@ class Constant(Signal):
     def sample(self, t: np.ndarray) -> np.ndarray:
         return np.full(np.shape(t), self.value)
 
+    def changes(self) -> list[tuple[float, float, float]]:
+        return []
+
 
 class Steps(Signal):
     """Piecewise constant: `initial` before `times[0]`, then `values[i]` from `times[i]` on."""
@@ -97,6 +108,11 @@ class Steps(Signal):
     def sample(self, t: np.ndarray) -> np.ndarray:
         idx = np.searchsorted(np.asarray(self.times), np.asarray(t, dtype=float), side="right")
         return np.asarray(self._levels)[idx]
+
+    def changes(self) -> list[tuple[float, float, float]]:
+        """Every step to a new level (a step to the level it has is none)."""
+        levels = self._levels
+        return [(t, a, b) for t, a, b in zip(self.times, levels, levels[1:], strict=False) if a != b]
 
 
 def step_signal(time: float, magnitude: float, initial: float = 0.0) -> Steps:
@@ -130,6 +146,21 @@ class PiecewiseLinear(Signal):
 
     def sample(self, t: np.ndarray) -> np.ndarray:
         return np.interp(np.asarray(t, dtype=float), self.times, self.values)
+
+    def changes(self) -> list[tuple[float, float, float]]:
+        """Each run of segments that move the same way without a hold in between: from its
+        first point to its last."""
+        out: list[tuple[float, float, float]] = []
+        direction = 0.0
+        for i in range(len(self.times) - 1):
+            a, b = self.values[i], self.values[i + 1]
+            d = math.copysign(1.0, b - a) if b != a else 0.0
+            if d and d == direction:
+                out[-1] = (out[-1][0], out[-1][1], b)
+            elif d:
+                out.append((self.times[i], a, b))
+            direction = d
+        return out
 
 
 def ramp(start: float, stop: float, slope: float, initial: float = 0.0) -> PiecewiseLinear:
@@ -219,6 +250,19 @@ class RateLimited(Signal):
         self.initial = None if initial is None else _finite("initial", initial)
         self._state = np.zeros(2)  # [last value, last time]
         self.reset()
+
+    def changes(self) -> list[tuple[float, float, float]] | None:
+        """The target's changes, at the target's times (the limiter's ramp is the response the
+        command asks for). The limiter starts at the target's value at t = 0 (or at `initial`: then
+        a change at 0 to it), so a change the target has completed by then is none."""
+        target = self.target.changes()
+        if target is None:
+            return None
+        first = float(self.target.sample(np.zeros(1))[0])
+        kept = [c for c in target if c[0] > 0.0 or c[2] != first]
+        if self.initial is None or self.initial == first:
+            return kept
+        return [(0.0, self.initial, first), *kept]
 
     def reset(self) -> None:
         self.target.reset()

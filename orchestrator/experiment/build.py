@@ -28,7 +28,8 @@ from ..controller.servo import lq_servo
 from ..errors import DesignError
 from ..model.linear import linear_model
 from ..model.params import ParameterSet
-from ..sim.loop import Loop
+from ..sim.loop import Loop, n_samples
+from ..sim.metrics import MetricsSpec, reference_spec
 
 
 def signal(spec: SignalSpec, stop_time: float, plant: ParameterSet | None = None) -> Signal:
@@ -109,11 +110,29 @@ def build_loop(scenario: Scenario) -> Loop:
         observer=observer, compensator=Compensator(model, scenario.compensation),
         saturation=Saturation(plant["V_max"]),
         sensor=Sensor(s.counts if s.quantise else None, noise_std=s.noise_std, seed=s.seed),
-        reference=Reference(signal(scenario.elevation, scenario.stop_time),
-                            signal(scenario.travel, scenario.stop_time)),
+        reference=reference(scenario),
         disturbances=disturbances, excitation=excitation, max_angle=scenario.max_angle,
         max_rate=scenario.max_rate, integrator_hold_below=_hold_below(scenario),
-        motors_off_at=c.motors_off_at)
+        motors_off_at=c.motors_off_at, stops=plant_stops(plant))
+
+
+def reference(scenario: Scenario) -> Reference:
+    """The scenario's reference commands (elevation, travel)."""
+    stop = scenario.stop_time
+    return Reference(signal(scenario.elevation, stop), signal(scenario.travel, stop))
+
+
+def scenario_metrics_spec(scenario: Scenario) -> MetricsSpec:
+    """What the scenario's figures measure against (its run's `metrics_spec`, without designing)."""
+    ts = scenario.controller.sample_time
+    t_stop = (n_samples(scenario.stop_time, ts) - 1) * ts
+    return reference_spec(reference(scenario), t_stop, plant_stops(scenario.plant.parameters))
+
+
+def plant_stops(plant: ParameterSet) -> tuple[float, float, float, float]:
+    """The stop angles of a plant set (rad: eps_min, eps_max, rho_min, rho_max), for the figures."""
+    lo_e, hi_e, lo_p, hi_p = (float(plant[name]) for name in ("eps_min", "eps_max", "rho_min", "rho_max"))
+    return lo_e, hi_e, lo_p, hi_p
 
 
 def _hold_below(scenario: Scenario) -> float:

@@ -138,7 +138,8 @@ def write_scenario_run(out: Path, scenario: Scenario, result: Result, metrics: M
     summary = {"scenario": scenario.name, "description": scenario.description,
                "file": str(scenario.file) if scenario.file else None,
                "set": {k: v for k, v in scenario.changes.items()},
-               "compensation": scenario.compensation, **metrics.to_dict(), "wall_time": wall_time}
+               "compensation": scenario.compensation, **metrics.to_dict(), "limits": metrics.limits(),
+               "wall_time": wall_time}
     formats = scenario.output.formats
     if streamed:
         formats = tuple(f for f in formats if f not in ("csv", "mat", "parquet"))

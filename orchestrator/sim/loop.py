@@ -54,6 +54,11 @@ class PlantError(Heli3DoFError):
     """The plant refused a step (FMU error status); the message says why."""
 
 
+def n_samples(stop_time: float, sample_time: float) -> int:
+    """Samples t_0 ... t_N of a run from 0 to `stop_time` at `sample_time` (s)."""
+    return int(round(stop_time / sample_time)) + 1
+
+
 @dataclass
 class Loop:
     """The orchestrator side of one run: blocks and signals at the sample time `sample_time`."""
@@ -75,11 +80,14 @@ class Loop:
     # integrators hold (conditional integration, no windup on the stop); -inf: always integrate
     integrator_hold_below: float = -math.inf
     motors_off_at: float = math.inf    # s: from the first sample at or after it, both motors get 0 V
+    # rad: the plant set's stops (eps_min, eps_max, rho_min, rho_max; infinite: none), for the run's
+    # figures only (time on a stop, heli3dof.sim.metrics); the plant has its own
+    stops: tuple[float, float, float, float] = (-math.inf, math.inf, -math.inf, math.inf)
 
     @property
     def n_samples(self) -> int:
         """Samples t_0 ... t_N recorded (N steps)."""
-        return int(round(self.stop_time / self.sample_time)) + 1
+        return n_samples(self.stop_time, self.sample_time)
 
     def reset(self) -> None:
         """Every block back to its initial state (for reuse across runs)."""

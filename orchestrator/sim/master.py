@@ -31,6 +31,7 @@ from ..blocks.control import Compensator, DisturbanceObserver, LQServo, Saturati
 from ..blocks.signals import Reference, Sensor
 from .compiled import CompiledLoop, compile_loop, noise_block
 from .loop import COLUMN, EXCITATION_INPUTS, PLANT_INPUTS, SIGNALS, Loop, Plant, PlantError, Result
+from .metrics import FINAL_WINDOW, MetricsSpec, OnlineMetrics, metrics_spec, native_metrics
 from .recorder import MemoryRecorder, Recorder
 
 
@@ -89,8 +90,6 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
     A run ends at its first sample out of range (`diverged`) or after a step the plant refused
     (`error`); the others go on. `engine`: see ENGINES; both give the same numbers bitwise.
     """
-    from .metrics import OnlineMetrics
-
     if engine not in ENGINES:
         raise ValueError(f"run_loops: engine must be one of {ENGINES}, got {engine!r}")
     compiled = [compile_loop(loop) for loop in loops]
@@ -109,10 +108,11 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
         raise ValueError(f"run_loops: the native kernel cannot run these loops: {why}")
     exo_source = _Exogenous(loops)
     noise = _Noise(compiled, state.q)
+    specs = [metrics_spec(loop) for loop in loops]  # what the figures measure against
     if use_native:
-        return _run_native(state, recorders, record_every, exo_source, noise)
+        return _run_native(state, recorders, record_every, exo_source, noise, specs)
     step = _python_engine(state)
-    metrics = [OnlineMetrics(n, Ts, record_every) for _ in loops]
+    metrics = [OnlineMetrics(n, Ts, record_every, spec) for spec in specs]
     chunk = int(min(CHUNK_MAX, max(CHUNK_MIN, CHUNK_BYTES // (8 * L.width * max(R, 1)))))
     chunk = min(chunk, n)
     rows = np.zeros((R, chunk, L.width))
@@ -136,7 +136,7 @@ def run_loops(plants: Sequence[Plant], loops: Sequence[Loop], record_every: int 
                 if record_every > 1:  # the metrics of the samples kept (the batch's record_interval)
                     keep = every_kept[k0:k0 + m]
                     w, t = w[keep], t[keep]
-                metrics[i].add_parts(t, w[:, L.r] - w[:, L.y], w[:, L.dist:L.dist + 3],
+                metrics[i].add_parts(t, w[:, L.y:L.y + 3], w[:, L.r:L.r + 2], w[:, L.dist:L.dist + 3],
                                      w[:, L.xc + 6] if observer else zeros[:len(t)], w[:, L.cmd:L.cmd + 2],
                                      w[:, L.V:L.V + 2])
                 w = rows[i, :m]
@@ -183,7 +183,8 @@ def _kernel_refusal(plants: Sequence[Plant], loops: Sequence[Loop],
              "reference": (Reference,)}
     fields = set(Loop.__dataclass_fields__)
     extra = fields - set(known) - {"sample_time", "stop_time", "u0", "disturbances", "excitation",
-                                    "max_angle", "max_rate", "integrator_hold_below", "motors_off_at"}
+                                    "max_angle", "max_rate", "integrator_hold_below", "motors_off_at",
+                                    "stops"}
     for loop in loops:
         for name, types in known.items():
             block = getattr(loop, name)
@@ -259,11 +260,11 @@ Engine = Any  # (k0, count, exo, offset, offset_stride, rows) -> samples done
 
 
 def _run_native(state: _State, recorders: Sequence[Recorder], record_every: int, exo_source: _Exogenous,
-                noise: _Noise) -> list[Result]:
+                noise: _Noise, specs: Sequence[MetricsSpec]) -> list[Result]:
     """run_loops on the native kernel: it writes each recorded run's samples as the columns of
     SIGNALS straight into the recorder's rows (or a scratch chunk the recorder copies from) and
-    keeps the metrics itself; Python only samples the time signals and the noise per chunk."""
-    from .metrics import FINAL_WINDOW, native_metrics
+    keeps the metrics itself (against `specs`, one per run); Python only samples the time signals
+    and the noise per chunk."""
     from .native import N_SIGNALS, Kernel
 
     assert N_SIGNALS == len(SIGNALS)
@@ -274,7 +275,7 @@ def _run_native(state: _State, recorders: Sequence[Recorder], record_every: int,
                     np.array([x.compensation_gain for x in state.compiled], dtype=float), state.limits,
                     state.hold_below, state.off_sample, exo_source.index, c.quantised, c.observer, Ts, n,
                     every, int(FINAL_WINDOW / (Ts * every)) + 4, state.ended, state.status,
-                    state.fmi_status, state.y_end)
+                    state.fmi_status, state.y_end, specs)
     try:
         wants = [getattr(r, "wants_samples", True) for r in recorders]
         places = [getattr(r, "rows_for", None) if w else None for r, w in zip(recorders, wants, strict=True)]
@@ -313,7 +314,7 @@ def _run_native(state: _State, recorders: Sequence[Recorder], record_every: int,
             if (ended < n).all():
                 break
         return _finish(state, recorders, lambda i, status, message: native_metrics(
-            kernel.metrics[i], kernel.tails[i], n, Ts, every, status, message))
+            kernel.metrics[i], kernel.tails[i], n, Ts, every, status, message, specs[i], kernel.steps[i]))
     finally:
         kernel.close()
 

@@ -129,20 +129,39 @@ class HeliDeviation(ctypes.Structure):
                 ("size", ctypes.c_long), ("capacity", ctypes.c_long)]
 
 
+class HeliStep(ctypes.Structure):
+    """Mirror of `HeliStep` in kernel.c (a change of a reference command and its running figures,
+    `heli3dof.sim.metrics._StepState`)."""
+
+    _fields_ = [("axis", ctypes.c_long)]
+    _fields_ += [(name, ctypes.c_double) for name in
+                 ("start", "end", "steady_from", "initial", "final", "sign", "band", "rise_low", "rise_high")]
+    _fields_ += [(name, ctypes.c_long) for name in
+                 ("count", "steady_count", "clamped", "on_stop", "have_low", "have_high")]
+    _fields_ += [("t_low", ctypes.c_double), ("t_high", ctypes.c_double), ("over", ctypes.c_double),
+                 ("outside", ctypes.c_long)]
+    _fields_ += [(name, ctypes.c_double) for name in
+                 ("settled_at", "sum_sq", "steady_sum", "peak_pitch", "peak_voltage")]
+
+
 class HeliMetrics(ctypes.Structure):
     """Mirror of `HeliMetrics` in kernel.c (one run's metrics, `heli3dof.sim.metrics.OnlineMetrics`)."""
 
     _fields_ = [("count", ctypes.c_long), ("onset", ctypes.c_long), ("t_first", ctypes.c_double),
                 ("t_second", ctypes.c_double), ("t_last", ctypes.c_double), ("clamped", ctypes.c_long),
-                ("peak_voltage", ctypes.c_double), ("whole", HeliDeviation), ("since", HeliDeviation),
-                ("tail", ctypes.c_void_p), ("tail_capacity", ctypes.c_long), ("failed", ctypes.c_int)]
+                ("peak_voltage", ctypes.c_double), ("since", HeliDeviation),
+                ("tail", ctypes.c_void_p), ("tail_capacity", ctypes.c_long), ("failed", ctypes.c_int),
+                ("stop", ctypes.c_double * 4), ("max_dev", ctypes.c_double * 3),
+                ("max_dev_time", ctypes.c_double * 3), ("on_stop", ctypes.c_long * 5),
+                ("steps", ctypes.POINTER(HeliStep)), ("n_steps", ctypes.c_long)]
 
 
 class HeliKernel(ctypes.Structure):
     """Mirror of `HeliKernel` in kernel.c."""
 
     _fields_ = [(name, ctypes.c_size_t) for name in
-                ("runs", "width", "s0", "ns", "out0", "nout", "xc", "nxg", "y", "counts", "v", "cmd", "exo")]
+                ("runs", "width", "s0", "ns", "out0", "nout", "xc", "nxg", "y", "counts", "v", "cmd", "exo",
+                 "ref")]
     _fields_ += [("quantised", ctypes.c_int), ("observer", ctypes.c_int), ("h", ctypes.c_double),
                  ("n", ctypes.c_long), ("every", ctypes.c_long)]
     _fields_ += [(name, ctypes.c_void_p) for name in
@@ -163,14 +182,16 @@ class Kernel:
     `heli3dof.sim.loop.Loop`), `source` (runs, int64: which of the exogenous blocks of `run` a run
     reads); `ended` (int64), `status` (int32), `fmi_status` (int32), `y_end`
     (runs x 6) are written by the kernel. The metrics of the samples `every` keeps are kept per run
-    in `metrics` (HeliMetrics), their last `tail_capacity` samples' [t, w_d_est, w_d] in `tails`.
+    in `metrics` (HeliMetrics), their last `tail_capacity` samples' [t, w_d_est, w_d] in `tails`,
+    against each run's `heli3dof.sim.metrics.MetricsSpec` of `specs` (its changes' figures in
+    `steps[r]`, one HeliStep each).
     """
 
     def __init__(self, plants: Sequence[object], layout: object, W: np.ndarray, F: np.ndarray,
                  q: np.ndarray, v_max: np.ndarray, u0: np.ndarray, gain: np.ndarray, limits: np.ndarray,
                  hold_below: np.ndarray, off_sample: np.ndarray, source: np.ndarray, quantised: bool,
                  observer: bool, h: float, n: int, every: int, tail_capacity: int, ended: np.ndarray,
-                 status: np.ndarray, fmi_status: np.ndarray, y_end: np.ndarray) -> None:
+                 status: np.ndarray, fmi_status: np.ndarray, y_end: np.ndarray, specs: Sequence[Any]) -> None:
         L: Any = layout
         arrays = {"F": F, "q": q, "v_max": v_max, "u0": u0, "gain": gain, "limits": limits,
                   "hold_below": hold_below, "off_sample": off_sample, "source": source, "W": W,
@@ -190,13 +211,16 @@ class Kernel:
         self._instances = _instances(plants, inputs, outputs, self._keep)
         self.tails = np.zeros((runs, max(1, tail_capacity), 3))
         self.metrics = (HeliMetrics * runs)()
+        self.steps = [_steps(spec) for spec in specs]
         for r, m in enumerate(self.metrics):
             m.onset, m.peak_voltage = -1, -np.inf
-            for d in (m.whole, m.since):
-                d.peak, d.peak_time, d.max_error = -np.inf, np.nan, -np.inf
+            m.since.peak, m.since.peak_time, m.since.max_error = -np.inf, np.nan, -np.inf
             m.tail, m.tail_capacity = self.tails[r].ctypes.data, self.tails.shape[1]
+            m.stop[:] = specs[r].thresholds
+            m.max_dev[:] = [-np.inf] * 3
+            m.steps, m.n_steps = self.steps[r], len(self.steps[r])
         k = HeliKernel(runs=runs, width=width, s0=L.counts, ns=ns, out0=L.out, nout=L.nc + 4, xc=L.xc,
-                       nxg=L.nc + 2, y=L.y, counts=L.counts, v=L.V, cmd=L.cmd, exo=L.dist,
+                       nxg=L.nc + 2, y=L.y, counts=L.counts, v=L.V, cmd=L.cmd, exo=L.dist, ref=L.r,
                        quantised=int(quantised), observer=int(observer), h=h, n=n, every=max(1, int(every)),
                        plants=ctypes.addressof(self._instances), metrics=ctypes.addressof(self.metrics),
                        **{name: a.ctypes.data for name, a in arrays.items()})
@@ -223,3 +247,15 @@ class Kernel:
     def close(self) -> None:
         """Free the metrics' C buffers (read them before)."""
         self._free()
+
+
+def _steps(spec: Any) -> ctypes.Array[HeliStep]:
+    """The HeliSteps of a MetricsSpec's changes, their running figures at their start values
+    (those of `heli3dof.sim.metrics._StepState`)."""
+    steps = (HeliStep * len(spec.changes))()
+    for s, c in zip(steps, spec.changes, strict=True):
+        s.axis, s.start, s.end, s.steady_from = c.index, c.start, c.end, c.steady_from
+        s.initial, s.final, s.sign, s.band = c.initial, c.final, c.sign, c.band
+        s.rise_low, s.rise_high = c.rise_low, c.rise_high
+        s.over = s.peak_pitch = s.peak_voltage = -np.inf
+    return steps

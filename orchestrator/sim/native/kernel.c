@@ -19,7 +19,8 @@
  *
  * The runs are independent, so a chunk runs one run after the other (each run's matrix, row,
  * FMU and metrics stay in cache), and the metrics of heli3dof.sim.metrics.OnlineMetrics are kept
- * here per run, sample by sample, with the same comparisons (HeliMetrics).
+ * here per run, sample by sample, with the same comparisons and the sums in the same order
+ * (HeliMetrics; HeliStep per change of a reference command); Python finishes them.
  */
 #include <math.h>
 #include <stdlib.h>
@@ -29,6 +30,22 @@
 enum { N_EXO = 7, N_SIGNALS = 31 };  /* F has at most 128 columns (native.MAX_COLUMNS) */
 
 static const double SETTLING_FRACTION = 0.02, SETTLING_BAND = 2e-3;  /* heli3dof.sim.metrics */
+
+/* One change of a reference command (metrics.Change: set by Python) and its running figures
+ * (metrics._StepState), over the samples of its window [start, end). */
+typedef struct {
+    long axis;                  /* 0 elevation, 1 travel */
+    double start, end, steady_from;  /* s */
+    double initial, final, sign, band, rise_low, rise_high;  /* rad; sign +-1 */
+    long count, steady_count, clamped, on_stop;
+    long have_low, have_high;   /* the first samples at 10 % and 90 % of the step seen */
+    double t_low, t_high;
+    double over;                /* max (y - final) sign */
+    long outside;               /* 0 never outside the band, 1 the last sample was, 2 inside since settled_at */
+    double settled_at;
+    double sum_sq, steady_sum;  /* sums of (r - y)^2 over the window and of r - y over its last second */
+    double peak_pitch, peak_voltage;
+} HeliStep;
 
 /* Running figures of |elevation error| from some sample on (metrics._Deviation): the peak, its
  * time, the largest error, and the samples whose |error| is above every later one and above the
@@ -46,10 +63,15 @@ typedef struct {
     double t_first, t_second, t_last;
     long clamped;               /* samples with a command clamped */
     double peak_voltage;
-    HeliDeviation whole, since; /* before the onset, from the onset on */
+    HeliDeviation since;        /* from the onset on */
     double *tail;               /* ring of [t, w_d_est, w_d], the last tail_capacity samples added */
     long tail_capacity;
     int failed;                 /* out of memory */
+    double stop[4];             /* on a stop: eps <= stop[0], eps >= stop[1], rho <= stop[2], rho >= stop[3] */
+    double max_dev[3], max_dev_time[3];  /* |r_eps - eps|, |r_lam - lam|, |rho|: largest, its time */
+    long on_stop[5];            /* samples on eps_min, eps_max, rho_min, rho_max, on any */
+    HeliStep *steps;            /* the changes of the run's references */
+    long n_steps;
 } HeliMetrics;
 
 typedef struct {
@@ -59,6 +81,7 @@ typedef struct {
     size_t xc, nxg;             /* controller state and integrators: [xc, xc + nxg) <- [out0, ...) */
     size_t y, counts, v, cmd;   /* outputs (6), counts (3), applied voltages (2), commands (2) */
     size_t exo;                 /* the exogenous block (N_EXO columns) */
+    size_t ref;                 /* the reference commands r_eps, r_lam the figures measure against */
     int quantised, observer;
     double h;                   /* s */
     long n;                     /* samples of a run, t_0 ... t_{n-1} */
@@ -141,24 +164,82 @@ static void deviation_add(HeliDeviation *d, long j, double t, double e, int *fai
     d->size++;
 }
 
+/* numpy's max of |voltages| kept as metrics.OnlineMetrics keeps it (a NaN wins). */
+static double peak_of(double peak, const double *v) {
+    for (int i = 0; i < 2; i++) {
+        double a = fabs(v[i]);
+        if (a > peak || a != a) peak = a;
+    }
+    return peak;
+}
+
+/* A sample of a change's window (metrics._step_add): y, pitch the angles, r the command, at t. */
+static void step_add(HeliStep *s, double t, double y, double pitch, double r, const double *v, int clamped,
+                     int on_stop) {
+    s->count++;
+    double progress = (y - s->initial) * s->sign;
+    if (!s->have_low && progress >= s->rise_low) {
+        s->have_low = 1;
+        s->t_low = t;
+    }
+    if (!s->have_high && progress >= s->rise_high) {
+        s->have_high = 1;
+        s->t_high = t;
+    }
+    double over = (y - s->final) * s->sign;
+    if (over > s->over) s->over = over;
+    if (fabs(y - s->final) > s->band) {
+        s->outside = 1;
+    } else if (s->outside == 1) {
+        s->outside = 2;
+        s->settled_at = t;
+    }
+    double e = r - y;
+    s->sum_sq += e * e;
+    if (t >= s->steady_from) {
+        s->steady_sum += e;
+        s->steady_count++;
+    }
+    double p = fabs(pitch);
+    if (p > s->peak_pitch) s->peak_pitch = p;
+    s->peak_voltage = peak_of(s->peak_voltage, v);
+    s->clamped += clamped;
+    s->on_stop += on_stop;
+}
+
 /* Add a kept sample (w: its working row) to the run's metrics. */
 static void metrics_add(const HeliKernel *k, HeliMetrics *m, const double *w, double t) {
     long j = m->count;
     if (j == 0) m->t_first = t;
     if (j == 1) m->t_second = t;
     m->t_last = t;
-    const double *torque = w + k->exo;
+    const double *torque = w + k->exo, *y = w + k->y, *r = w + k->ref;
     if (m->onset < 0 && (torque[0] != 0.0 || torque[1] != 0.0 || torque[2] != 0.0)) m->onset = j;
-    deviation_add(m->onset < 0 ? &m->whole : &m->since, j, t, w[k->exo + 3] - w[k->y], &m->failed);
+    if (m->onset >= 0) deviation_add(&m->since, j, t, r[0] - y[0], &m->failed);
     double *tail = m->tail + 3 * (size_t)(j % m->tail_capacity);
     tail[0] = t;
     tail[1] = k->observer ? w[k->xc + 6] : 0.0;
     tail[2] = torque[0];
     const double *cmd = w + k->cmd, *v = w + k->v;
-    if (cmd[0] != v[0] || cmd[1] != v[1]) m->clamped++;
-    for (int i = 0; i < 2; i++) {
-        double a = fabs(v[i]);
-        if (a > m->peak_voltage || a != a) m->peak_voltage = a;
+    int clamped = cmd[0] != v[0] || cmd[1] != v[1];
+    m->clamped += clamped;
+    m->peak_voltage = peak_of(m->peak_voltage, v);
+    const double dev[3] = {fabs(r[0] - y[0]), fabs(r[1] - y[2]), fabs(y[1])};
+    for (int i = 0; i < 3; i++) {
+        if (dev[i] > m->max_dev[i]) {  /* strictly: the first sample of the largest, as argmax */
+            m->max_dev[i] = dev[i];
+            m->max_dev_time[i] = t;
+        }
+    }
+    const int stops[4] = {y[0] <= m->stop[0], y[0] >= m->stop[1], y[1] <= m->stop[2], y[1] >= m->stop[3]};
+    const int on_stop = stops[0] || stops[1] || stops[2] || stops[3];
+    for (int i = 0; i < 4; i++) m->on_stop[i] += stops[i];
+    m->on_stop[4] += on_stop;
+    for (long i = 0; i < m->n_steps; i++) {
+        HeliStep *s = &m->steps[i];
+        if (t >= s->start && t < s->end) {
+            step_add(s, t, y[2 * s->axis], y[1], r[s->axis], v, clamped, on_stop);
+        }
     }
     m->count = j + 1;
 }
@@ -258,13 +339,11 @@ long heli_kernel_run(const HeliKernel *k, long k0, long count, const double *exo
 /* Free what the metrics' deviations allocated. */
 void heli_metrics_free(HeliMetrics *m, size_t runs) {
     for (size_t r = 0; r < runs; r++) {
-        HeliDeviation *d[2] = {&m[r].whole, &m[r].since};
-        for (int i = 0; i < 2; i++) {
-            free(d[i]->value);
-            free(d[i]->index);
-            d[i]->value = NULL;
-            d[i]->index = NULL;
-            d[i]->size = d[i]->capacity = 0;
-        }
+        HeliDeviation *d = &m[r].since;
+        free(d->value);
+        free(d->index);
+        d->value = NULL;
+        d->index = NULL;
+        d->size = d->capacity = 0;
     }
 }
