@@ -449,3 +449,98 @@ figures = false
     with open(tmp_path / "out" / "clean" / "summary.csv") as f:
         assert [row["status"] for row in csv.DictReader(f)] == ["ok"] * 4
     assert sorted(p.name for p in temp.iterdir() if p.name.startswith("heli3dof-fmu-")) == []
+
+
+ON_STOP = f"""
+name = "on-stop"
+base = "{BASE}"
+[set]
+stop_time = 2.0
+disturbance = [{{ type = "step", time = 0.5, value = 0.647 }}]
+[[case]]
+name = "free"
+set = {{}}
+[[case]]
+name = "stopped"   # the lower stop 10 mrad above the reference: the arm lies on it, never below 0
+set = {{ plant = {{ overrides = {{ eps_min = 0.01, eps0 = 0.01 }} }} }}
+[report]
+metrics = ["elevation_dip", "max_elevation_deviation"]
+"""
+
+
+def test_a_run_on_its_stop_says_so_and_is_ranked_worst(tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    """A run that lies on its stop the whole time has dip 0 (it is never below the reference): its
+    summary row says so (`limits`, `time_on_eps_min`), and the worst-case list ranks it first, not
+    last, by dip; the batch command prints it as the worst."""
+    parser = argparse.ArgumentParser()
+    add_batch_arguments(parser)
+    path = study_file(tmp_path, ON_STOP, "on-stop")
+    assert batch_main(parser.parse_args([str(path), "--workers", "0", "--out", str(tmp_path), "--quiet",
+                                         "--no-figures"])) == 0
+    printed = capsys.readouterr().out
+    free, stopped = rows(tmp_path, "on-stop")
+    assert float(stopped["elevation_dip"]) == 0.0 < float(free["elevation_dip"])
+    assert float(stopped["time_on_eps_min"]) == pytest.approx(2.001) and float(free["time_on_stop"]) == 0.0
+    assert stopped["limits"].startswith("on the lower elevation stop 2.001 s") and free["limits"] == ""
+    with open(tmp_path / "on-stop" / "worst.csv", newline="") as f:
+        worst = [r for r in csv.DictReader(f) if r["metric"] == "elevation_dip"]
+    assert [r["run_id"] for r in worst] == [stopped["run_id"], free["run_id"]]
+    assert f"worst elevation_dip: run {stopped['run_id']}, 0.0 (on the lower elevation stop" in printed
+    # no reference moves and a disturbance acts: the disturbance figures, no tracking columns
+    assert "settling_time" in free and not any(k.startswith(("elevation_rise", "travel_")) for k in free)
+
+
+TRACKING_STUDY = f"""
+name = "tracking"
+base = "{SCENARIOS / 'elevation-step.toml'}"
+[set]
+stop_time = 3.0
+reference.travel = {{ type = "steps", times = [1.5, 2.5], values = [0.1, 0.0] }}
+[matrix]
+"reference.elevation.values" = [[0.1], [0.2]]
+[report]
+metrics = ["elevation_overshoot", "travel_2_rms_error"]
+[output]
+figures = false
+"""
+
+
+def test_a_tracking_study_has_the_tracking_columns_and_no_disturbance_ones(tmp_path: Path) -> None:
+    outcome = run_batch(load_study(study_file(tmp_path, TRACKING_STUDY, "tracking")), tmp_path, workers=0,
+                        progress=False)
+    assert outcome.statuses == {"ok": 2}
+    header = next(csv.reader(open(tmp_path / "tracking" / "summary.csv")))
+    assert "elevation_dip" not in header and "onset" not in header and "settling_time" not in header
+    for column in ("elevation_rise_time", "elevation_settling_time", "elevation_overshoot",
+                   "travel_rms_error", "travel_2_rms_error", "travel_2_final", "max_travel_deviation",
+                   "time_on_stop", "limits"):
+        assert column in header, column
+    assert "elevation_2_rise_time" not in header
+    low, high = rows(tmp_path, "tracking")
+    assert float(low["elevation_final"]) == 0.1 and float(high["elevation_final"]) == 0.2
+    assert float(low["travel_2_initial"]) == 0.1 and float(low["travel_2_start"]) == 2.5
+    study = load_study(tmp_path / "tracking.toml")
+    direct = run_scenario(study.scenario(study.run(1))).metrics.flat()  # the run alone, every column
+    assert all(v is None for k, v in direct.items() if k not in header)
+    assert {k: "" if v is None else number(v) for k, v in direct.items() if k in header} == {
+        k: high[k] for k in direct if k in header}
+    assert set(outcome.worst) == {"elevation_overshoot", "travel_2_rms_error"}
+
+
+def test_worst_runs_order() -> None:
+    """Diverged, then on a stop (longest first), then saturated, then by the figure (a settling
+    time never reached first, a missing figure last); failed runs are not ranked."""
+    from heli3dof.studies.report import worst_runs
+
+    data = {"run": [str(i) for i in range(7)],
+            "status": ["ok", "ok", "ok", "error", "diverged", "ok", "ok"],
+            "time_on_stop": ["0.0", "1.0", "0.0", "", "0.0", "3.0", "0.0"],
+            "time_saturated": ["0.0", "0.0", "0.2", "", "0.0", "0.0", "0.0"],
+            "settling_time": ["5.0", "1.0", "2.0", "", "", "0.5", ""],
+            "travel_2_steady_state_error": ["-0.3", "0.0", "0.1", "", "", "0.0", "0.2"]}
+    assert worst_runs(data, "settling_time", count=10) == [4, 5, 1, 2, 6, 0]
+    assert worst_runs(data, "travel_2_steady_state_error", count=3) == [4, 5, 1]
+    calm = {**data, "time_on_stop": ["0.0"] * 7, "time_saturated": ["0.0"] * 7, "status": ["ok"] * 7}
+    # by size; the empty ones last
+    assert worst_runs(calm, "travel_2_steady_state_error", count=10) == [0, 6, 2, 1, 5, 3, 4]

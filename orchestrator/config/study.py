@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from ..sim.metrics import Metrics
+from ..sim.metrics import AXES, SCALARS, STEP_FIGURES
 from .keys import merge, set_key
 from .scenario import Scenario
 from .scenario_schema import scenario_from_dict
@@ -43,8 +43,13 @@ TRACE_FORMATS = ("csv", "mat")
 FIGURE_FORMATS = ("png", "svg")
 #: The most runs a study may have (docs/batch.md).
 MAX_RUNS = 10**6
-#: Metrics that figures and `[report].metrics` may name (numbers of `heli3dof.sim.metrics.Metrics`).
-METRICS = tuple(name for name in Metrics.__dataclass_fields__ if name not in ("status", "message"))
+#: Metrics that figures and `[report].metrics` may name: the scalar figures of
+#: `heli3dof.sim.metrics.Metrics`, and the tracking figures of a reference change, `<axis>_<figure>`
+#: (its first change) or `<axis>_<k>_<figure>` (its k-th: `heli3dof.sim.metrics.step_column`).
+METRICS = SCALARS
+METRICS_ALLOWED = (", ".join(SCALARS) + "; or a reference change's figure <axis>_<figure> (its first "
+                   "change) or <axis>_<k>_<figure> (its k-th, k >= 2), axis " + " or ".join(AXES)
+                   + ", figure one of " + ", ".join(STEP_FIGURES))
 DEFAULT_METRICS = ("elevation_dip", "settling_time")
 
 

@@ -25,7 +25,7 @@ from .study import (
     DISTRIBUTIONS,
     FIGURE_FORMATS,
     MAX_RUNS,
-    METRICS,
+    METRICS_ALLOWED,
     TRACE_FORMATS,
     Axis,
     BatchSettings,
@@ -255,7 +255,13 @@ def _output(t: Table) -> OutputSettings:
 
 
 def _report(t: Table, axis_keys: Sequence[str], mc: MonteCarlo | None) -> ReportSettings:
-    metrics = _string_list(t, "metrics", DEFAULT_METRICS, METRICS)
+    from ..sim.metrics import is_metric
+
+    allowed = "a list of metric names: " + METRICS_ALLOWED
+    metrics = t.raw("metrics", list(DEFAULT_METRICS), allowed)
+    if not isinstance(metrics, list) or not all(isinstance(x, str) and is_metric(x) for x in metrics):
+        raise t.fail("metrics", metrics, allowed)
+    metrics = tuple(dict.fromkeys(metrics))
     columns = list(axis_keys)
     if mc:
         columns += [d.column for d in mc.draws] + [x for d in mc.draws for x in d.targets()]

@@ -84,6 +84,9 @@ class BatchOutcome:
     #: distinct failure reasons (`failure_reason`): (status, reason) -> (count, first run id, its
     #: message), in order of first sight
     failures: dict[tuple[str, str], tuple[int, str, str]] = field(default_factory=dict)
+    #: per metric of `[report].metrics` that ranks, the worst runs' (run id, value, status, limits),
+    #: worst first (`heli3dof.studies.report.worst_runs`)
+    worst: dict[str, list[tuple[str, str, str, str]]] = field(default_factory=dict)
 
     @property
     def compute_runs_per_second(self) -> float:
@@ -147,11 +150,17 @@ def prepare(study: Study) -> dict[int, str]:
 def run_key(study: Study, index: int, fmu_digests: dict[int, str]) -> str:
     """The key of run `index`: what its result depends on, hashed."""
     spec = study.run(index)
-    material = {"version": __version__, "engine": 1, "scenario_file": str(study.scenario_file),
+    material = {"version": __version__, "engine": 1, "metrics": METRICS_VERSION,
+                "scenario_file": str(study.scenario_file),
                 "data": spec.data, "inputs": spec.inputs, "record_interval": study.batch.record_interval,
                 "fmu": fmu_digests.get(spec.cell, "missing")}
     return hashlib.sha256(json.dumps(material, sort_keys=True, default=str).encode()).hexdigest()
 
+
+#: What a stored row's metrics are: 2 since the tracking, whole-run and stop figures (a row of an
+#: older store has other columns; its key differs, so a resumed batch computes the run again
+#: rather than mixing the two in one summary).
+METRICS_VERSION = 2
 
 _NUMBER = re.compile(r"(?<![\w.])[-+]?(?:\d+\.\d*|\.\d+|\d{2,})(?:[eE][-+]?\d+)?(?![\w.])")
 
@@ -166,7 +175,7 @@ def run_batch(study: Study, out: Path, workers: int = 1, backend: str = "process
               scheduler: str | None = None, progress: bool = True, retry_failed: bool = False,
               figures: bool | None = None) -> BatchOutcome:
     """Run what is missing of the study into `out/<study name>/`, then write the summary and figures."""
-    from .report import write_figures, write_summary
+    from .report import write_figures, write_summary, write_worst
 
     if backend not in BACKENDS:
         raise ConfigError(None, "backend", backend, "one of " + ", ".join(BACKENDS))
@@ -260,12 +269,14 @@ def run_batch(study: Study, out: Path, workers: int = 1, backend: str = "process
         files = write_summary(folder, study, keys, store)
     finally:
         store.close()
+    worst_file, worst = write_worst(folder, study)
+    files += [worst_file] if worst_file else []
     if figures if figures is not None else study.output.figures:
         files += write_figures(folder, study)
     outcome = BatchOutcome(folder, len(keys), computed, len(keys) - computed, statuses, elapsed,
                            engine.name, getattr(engine, "workers", workers), max_rss_kb() / 1024.0,
                            worker_rss, files, compute_time, size, sum(task_count.values()), busy, task_count,
-                           failures)
+                           failures, worst)
     _write_info(folder, study, outcome)
     return outcome
 

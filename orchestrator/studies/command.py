@@ -65,6 +65,11 @@ def batch_main(args: argparse.Namespace) -> int:
           f"{o.workers}, {o.reused} from disk, {o.elapsed:.1f} s ({o.runs_per_second:.1f} runs/s)")
     for (status, _), (n, first, text) in o.failures.items():
         print(f"  {n} {status}{' like' if n > 1 else ''}: run {first}: {text}")
+    for metric, runs in o.worst.items():
+        if runs:
+            run_id, value, status, limits = runs[0]
+            what = ", ".join(x for x in (status if status != "ok" else "", limits) if x)
+            print(f"  worst {metric}: run {run_id}, {value or 'none'}{f' ({what})' if what else ''}")
     print(f"  summary: {o.folder / SUMMARY}")
     for path in o.files:
         if path.suffix in (".png", ".svg"):

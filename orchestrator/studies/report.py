@@ -3,7 +3,10 @@
 `summary.csv` (and `summary.parquet` when pyarrow is installed): one row per run, in run order,
 with the columns `run`, `run_id`, `cell`, `sample`, the run's inputs (one column per swept key,
 `case`, and with Monte Carlo `seed`, `draw.<name>` and each drawn value under its scenario key),
-`status`, `message` and the metrics of `heli3dof.sim.metrics` (empty for a run that never ran).
+`status`, `message`, `limits` (the stops a run lay on and the time saturated, in words; empty if
+none) and the figures of `heli3dof.sim.metrics` that the study's runs have (`figure_columns`:
+the disturbance figures when a cell has a disturbance, the whole-run figures, and each reference
+change's, `elevation_rise_time` ...; empty for a run that never ran).
 Numbers are written as Python's shortest round-trip repr, so the file is read back bit for bit
 and two batches that computed the same numbers write the same bytes. Nothing that depends on
 the machine (wall time, worker) is in it; that is in `batch.json` and the `parts/`.
@@ -17,7 +20,15 @@ Figures (PNG/SVG, matplotlib's object API as `heli3dof.output.plots`), for the c
 - `<metric>-distribution`: histograms over the Monte Carlo samples, one per cell;
 - `map-<metric>`: the robustness map of the first metric over two inputs (`[report].map`,
   default: the first two draws, or the first two numeric keys), one panel per value of
-  `[report].by`, on one colour scale; failed or diverged runs are marked x.
+  `[report].by`, on one colour scale; failed or diverged runs are marked x, runs that lay on a
+  stop with a triangle (off the colour scale).
+
+A figure the study's runs do not have (a `[report].metrics` name without its column) is left out.
+
+`worst.csv`: per metric of `[report].metrics` that grows worse as it grows, the `WORST_COUNT`
+worst runs (`worst_runs`): diverged runs first, then runs that lay on a stop, then runs that
+saturated (their figures describe a response bounded by the rig, not the loop's), then by the
+figure, largest first (a settling time never reached first of all).
 """
 
 from __future__ import annotations
@@ -31,20 +42,30 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..atomic import atomic_file, atomic_write
-from ..config.study import METRICS, Study
+from ..config.study import Study
 from ..output.numbers import number
+from ..sim.metrics import AXES, DISTURBANCE_FIGURES, SCALARS, STEP_FIGURES, parse_step_column, step_column
 
 if TYPE_CHECKING:
     from .store import ResultStore
 
 FIXED = ("run", "run_id", "cell", "sample")
-RESULT = ("status", "message")
+RESULT = ("status", "message", "limits")
 MAX_SERIES = 8
 #: Rows per Parquet row group (what the writer holds at once).
 PARQUET_BLOCK = 1024
+#: Runs per metric in worst.csv.
+WORST_COUNT = 5
 UNITS = {"t_end": "s", "onset": "s", "peak_elevation_deviation": "rad", "peak_time": "s",
          "elevation_dip": "rad", "settling_band": "rad", "settling_time": "s", "final_w_d_est": "N·m",
-         "final_w_d": "N·m", "peak_voltage": "V", "time_saturated": "s"}
+         "final_w_d": "N·m", "peak_voltage": "V", "time_saturated": "s",
+         "max_elevation_deviation": "rad", "max_elevation_deviation_time": "s", "max_travel_deviation": "rad",
+         "max_travel_deviation_time": "s", "max_pitch": "rad", "max_pitch_time": "s", "time_on_stop": "s",
+         "time_on_eps_min": "s", "time_on_eps_max": "s", "time_on_rho_min": "s", "time_on_rho_max": "s"}
+#: The units of a reference change's figures.
+STEP_UNITS = {"start": "s", "initial": "rad", "final": "rad", "rise_time": "s", "settling_band": "rad",
+              "settling_time": "s", "overshoot": "%", "steady_state_error": "rad", "rms_error": "rad",
+              "peak_pitch": "rad", "peak_voltage": "V", "time_saturated": "s", "time_on_stop": "s"}
 
 
 #: Metrics in words, for axis labels.
@@ -53,7 +74,28 @@ METRIC_WORDS = {"peak_elevation_deviation": "peak elevation deviation", "peak_ti
                 "settling_time": "settling time",
                 "final_w_d_est": "final w_d estimate", "final_w_d": "final applied w_d",
                 "peak_voltage": "peak |motor voltage|", "time_saturated": "time at the voltage limit",
-                "t_end": "end of the run", "onset": "disturbance onset"}
+                "t_end": "end of the run", "onset": "disturbance onset",
+                "max_elevation_deviation": "largest |elevation error|",
+                "max_elevation_deviation_time": "time of the largest |elevation error|",
+                "max_travel_deviation": "largest |travel error|",
+                "max_travel_deviation_time": "time of the largest |travel error|",
+                "max_pitch": "largest |pitch|", "max_pitch_time": "time of the largest |pitch|",
+                "time_on_stop": "time on a stop", "time_on_eps_min": "time on the lower elevation stop",
+                "time_on_eps_max": "time on the upper elevation stop",
+                "time_on_rho_min": "time on the lower pitch stop",
+                "time_on_rho_max": "time on the upper pitch stop"}
+STEP_WORDS = {"start": "start", "initial": "from", "final": "to", "rise_time": "rise time (10-90 %)",
+              "settling_band": "settling band", "settling_time": "settling time (2 %)",
+              "overshoot": "overshoot", "steady_state_error": "steady-state error",
+              "rms_error": "RMS tracking error", "peak_pitch": "peak |pitch|",
+              "peak_voltage": "peak |motor voltage|", "time_saturated": "time at the voltage limit",
+              "time_on_stop": "time on a stop"}
+#: The metrics a worst-case list ranks (larger is worse; a steady-state error by its size).
+WORSE_WHEN_LARGER = {"peak_elevation_deviation", "elevation_dip", "settling_time", "peak_voltage",
+                     "time_saturated", "max_elevation_deviation", "max_travel_deviation", "max_pitch",
+                     "time_on_stop", "time_on_eps_min", "time_on_eps_max", "time_on_rho_min",
+                     "time_on_rho_max", "rise_time", "overshoot", "steady_state_error", "rms_error",
+                     "peak_pitch"}
 #: Scenario keys in words, with their units.
 KEY_WORDS = {"stop_time": ("stop time", "s"), "controller.sample_time": ("controller sample time", "s"),
              "controller.method": ("LQ design method", ""), "compensation.mode": ("compensation mode", ""),
@@ -76,7 +118,11 @@ _FIELD_UNITS = {"time": "s", "mass": "kg", "duration": "s", "start": "s", "stop"
 
 
 def metric_label(metric: str) -> str:
-    """`elevation dip [rad]`."""
+    """`elevation dip [rad]`, `travel settling time (2 %) [s]`, `elevation step 2: overshoot [%]`."""
+    step = parse_step_column(metric)
+    if step is not None:
+        axis, k, figure = step
+        return f"{axis}{f' step {k}:' if k > 1 else ''} {STEP_WORDS[figure]} [{STEP_UNITS[figure]}]"
     words = METRIC_WORDS.get(metric, metric.replace("_", " "))
     return f"{words} [{UNITS[metric]}]" if metric in UNITS else words
 
@@ -116,9 +162,30 @@ def key_label(study: Study, key: str) -> str:
     return key
 
 
-def columns(study: Study) -> list[str]:
-    """The summary's columns, in order."""
-    return [*FIXED, *study.input_columns(), *RESULT, *METRICS]
+def figure_columns(study: Study) -> list[str]:
+    """The figures of the study's runs, as the first sample of each cell has them: the scalar
+    figures of `heli3dof.sim.metrics` (the disturbance figures only when a cell has a disturbance),
+    then each reference change's (`step_column`), as many per axis as the cell with the most."""
+    from ..experiment.build import scenario_metrics_spec
+
+    disturbed, counts = False, dict.fromkeys(AXES, 0)
+    for cell in range(study.n_cells):
+        try:
+            scenario = study.scenario(study.run(cell * study.n_samples))
+            changes = scenario_metrics_spec(scenario).changes
+        except Exception:  # noqa: BLE001 - a cell that cannot be built has no figures (its runs fail)
+            continue
+        disturbed = disturbed or bool(scenario.disturbances)
+        for axis in AXES:
+            counts[axis] = max(counts[axis], sum(c.axis == axis for c in changes))
+    scalars = [m for m in SCALARS if disturbed or m not in DISTURBANCE_FIGURES]
+    return scalars + [step_column(axis, k, f) for axis in AXES for k in range(1, counts[axis] + 1)
+                      for f in STEP_FIGURES]
+
+
+def columns(study: Study, figures: Sequence[str] | None = None) -> list[str]:
+    """The summary's columns, in order (`figures`: `figure_columns(study)`, computed if not given)."""
+    return [*FIXED, *study.input_columns(), *RESULT, *(figure_columns(study) if figures is None else figures)]
 
 
 def _text(v: Any) -> str:
@@ -131,8 +198,9 @@ def _text(v: Any) -> str:
     return str(v)
 
 
-def summary_rows(study: Study, keys: Sequence[str], store: ResultStore) -> Iterator[list[Any]]:
-    """The summary's rows in run order (values, None where empty)."""
+def summary_rows(study: Study, keys: Sequence[str], store: ResultStore,
+                 figures: Sequence[str]) -> Iterator[list[Any]]:
+    """The summary's rows in run order (values, None where empty), the `figures` columns last."""
     inputs = study.input_columns()
     for index, key in enumerate(keys):
         cell, sample = divmod(index, study.n_samples)
@@ -140,32 +208,85 @@ def summary_rows(study: Study, keys: Sequence[str], store: ResultStore) -> Itera
         given = row.get("inputs") or {}
         metrics = row.get("metrics") or {}
         yield [index, study.run_id(cell, sample), cell, sample, *(given.get(c) for c in inputs),
-               row.get("status"), row.get("message", ""), *(metrics.get(m) for m in METRICS)]
+               row.get("status"), row.get("message", ""), row.get("limits", ""),
+               *(metrics.get(m) for m in figures)]
 
 
 def write_summary(folder: Path, study: Study, keys: Sequence[str], store: ResultStore) -> list[Path]:
     """`summary.csv`, and `summary.parquet` when pyarrow is there; streamed, row by row."""
     path = Path(folder) / "summary.csv"
-    header = columns(study)
+    figures = figure_columns(study)
+    header = columns(study, figures)
     with atomic_file(path) as f:
         writer = csv.writer(f, lineterminator="\n")
         writer.writerow(header)
-        for values in summary_rows(study, keys, store):
+        for values in summary_rows(study, keys, store, figures):
             writer.writerow([_text(v) for v in values])
     written = [path]
     try:
         import pyarrow  # noqa: F401
     except ImportError:
         return written
-    written.append(_write_parquet(Path(folder) / "summary.parquet", study, keys, store, header))
+    written.append(_write_parquet(Path(folder) / "summary.parquet", study, keys, store, header, figures))
     return written
 
 
-def _arrow_types(study: Study) -> dict[str, Any]:
+def worst_runs(data: dict[str, list[str]], metric: str, count: int = WORST_COUNT) -> list[int]:
+    """The `count` worst runs (indices into the summary `data`, read by `read_summary`) by
+    `metric` (one of WORSE_WHEN_LARGER, or a reference change's figure of it), worst first:
+    diverged runs, then runs that lay on a stop (longest first), then runs that saturated (longest
+    first), then the others; within each by the figure, largest first (a steady-state error by
+    its size; a settling or rise time never reached before any number; runs without the figure
+    last). Runs that failed (no figures) are not ranked."""
+    values = numbers(data.get(metric, [""] * len(data["run"])))
+    step = parse_step_column(metric)
+    if (step[2] if step else metric) == "steady_state_error":
+        values = np.abs(values)
+    never = (step[2] if step else metric) in ("settling_time", "rise_time")
+    on_stop, saturated = numbers(data["time_on_stop"]), numbers(data["time_saturated"])
+
+    def key(i: int) -> tuple[float, ...]:
+        v = values[i]
+        if math.isnan(v):
+            figure = (1.0, math.inf) if never else (0.0, -math.inf)
+        else:
+            figure = (1.0, float(v))
+        stop, sat = on_stop[i] if on_stop[i] > 0 else 0.0, saturated[i] if saturated[i] > 0 else 0.0
+        return (data["status"][i] == "diverged", stop > 0, stop, sat > 0, sat, *figure)
+
+    ranked = [i for i in range(len(data["run"])) if data["status"][i] in ("ok", "diverged")]
+    return sorted(ranked, key=key, reverse=True)[:count]
+
+
+def write_worst(folder: Path, study: Study) -> tuple[Path | None, dict[str, list[tuple[str, str, str, str]]]]:
+    """`worst.csv` (the module docstring) from the summary; (its path or None when no metric of
+    `[report].metrics` ranks, per metric the worst runs' (run id, value, status, limits) as text)."""
+    data = read_summary(Path(folder) / "summary.csv")
+    ranked = [m for m in study.report.metrics if m in data and
+              ((parse_step_column(m) or ("", 0, m))[2] in WORSE_WHEN_LARGER)]
+    if not ranked:
+        return None, {}
+    worst = {m: worst_runs(data, m) for m in ranked}
+    inputs = study.input_columns()
+    path = Path(folder) / "worst.csv"
+    with atomic_file(path) as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(["metric", "rank", "run", "run_id", *inputs, "status", "limits", "value"])
+        for metric, runs in worst.items():
+            for rank, i in enumerate(runs, start=1):
+                writer.writerow([metric, rank, data["run"][i], data["run_id"][i],
+                                 *(data[c][i] for c in inputs), data["status"][i], data["limits"][i],
+                                 data[metric][i]])
+    return path, {m: [(data["run_id"][i], data[m][i], data["status"][i], data["limits"][i]) for i in runs]
+                  for m, runs in worst.items()}
+
+
+def _arrow_types(study: Study, figures: Sequence[str]) -> dict[str, Any]:
     import pyarrow as pa
 
     types: dict[str, Any] = {"run": pa.int64(), "run_id": pa.string(), "cell": pa.int64(),
-                             "sample": pa.int64(), "status": pa.string(), "message": pa.string()}
+                             "sample": pa.int64(), "status": pa.string(), "message": pa.string(),
+                             "limits": pa.string()}
     for axis in study.axes:
         values = [] if axis.key == "case" else list(axis.values)
         if values and all(isinstance(v, bool) for v in values):
@@ -178,17 +299,17 @@ def _arrow_types(study: Study) -> dict[str, Any]:
             types[axis.key] = pa.string()
     for name in study.input_columns():
         types.setdefault(name, pa.int64() if name == "seed" else pa.float64())
-    for name in METRICS:
+    for name in figures:
         types[name] = pa.float64()
     return types
 
 
 def _write_parquet(path: Path, study: Study, keys: Sequence[str], store: ResultStore,
-                   header: list[str]) -> Path:
+                   header: list[str], figures: Sequence[str]) -> Path:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    types = _arrow_types(study)
+    types = _arrow_types(study, figures)
     schema = pa.schema([(name, types[name]) for name in header])
 
     def convert(name: str, v: Any) -> Any:
@@ -206,7 +327,7 @@ def _write_parquet(path: Path, study: Study, keys: Sequence[str], store: ResultS
     def write(tmp: str) -> None:
         with pq.ParquetWriter(tmp, schema) as writer:
             block: list[list[Any]] = []
-            for values in summary_rows(study, keys, store):
+            for values in summary_rows(study, keys, store, figures):
                 block.append([convert(n, v) for n, v in zip(header, values, strict=True)])
                 if len(block) == PARQUET_BLOCK:
                     writer.write_table(_table(block, header, schema))
@@ -269,7 +390,10 @@ def write_figures(folder: Path, study: Study) -> list[Path]:
     by = study.report.by if study.report.by else (categorical[0] if categorical else None)
     written: list[Path] = []
     formats = study.output.figure_formats
-    metrics = list(study.report.metrics)
+    metrics = [m for m in study.report.metrics if m in data]  # the figures the study's runs have
+    if not metrics:
+        return []
+    stopped = numbers(data["time_on_stop"]) > 0  # lay on a stop: off the map's colour scale
 
     def out(stem: str, fig: Any) -> None:
         for fmt in formats:
@@ -370,8 +494,10 @@ def write_figures(folder: Path, study: Study) -> list[Path]:
                 bins = np.histogram_bin_edges(finite, bins=30) if finite.size else 10
                 for n, (label, idx) in enumerate(list(cells.items())[:MAX_SERIES]):
                     v = y_all[idx][ok[idx] & np.isfinite(y_all[idx])]
-                    failed = int((~ok[idx]).sum())
-                    extra = f" ({failed} not ok)" if failed else ""
+                    failed, stops = int((~ok[idx]).sum()), int((ok[idx] & stopped[idx]).sum())
+                    extra = ", ".join(x for x in (f"{failed} not ok" if failed else "",
+                                                  f"{stops} on a stop" if stops else "") if x)
+                    extra = f" ({extra})" if extra else ""
                     ax.hist(v, bins=bins, histtype="step", lw=1.4, color=COLOURS[n % len(COLOURS)],
                             label=f"{label}{extra}")
                 ax.set_xlabel(ylabel(metric))
@@ -390,7 +516,8 @@ def write_figures(folder: Path, study: Study) -> list[Path]:
             metric = metrics[0]
             x_all, y_all, z_all = numbers(data[pair[0]]), numbers(data[pair[1]]), numbers(data[metric])
             panels = list(dict.fromkeys(data[by])) if by and by not in pair else [None]
-            finite = z_all[ok & np.isfinite(z_all)]
+            free = ok & ~stopped
+            finite = z_all[free & np.isfinite(z_all)]
             vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
             fig = Figure(figsize=(4.6 * len(panels) + 1.2, 4.4), layout="constrained")
             axes = np.atleast_1d(fig.subplots(1, len(panels), sharex=True, sharey=True))
@@ -398,12 +525,17 @@ def write_figures(folder: Path, study: Study) -> list[Path]:
             for ax, panel in zip(axes, panels, strict=True):
                 sel = (np.ones(len(z_all), bool) if panel is None or by is None
                        else np.array([v == panel for v in data[by]]))
-                good, bad = sel & ok & np.isfinite(z_all), sel & ~(ok & np.isfinite(z_all))
+                good, bad = sel & free & np.isfinite(z_all), sel & ~(ok & np.isfinite(z_all))
+                on_stop = sel & ok & stopped & np.isfinite(z_all)
                 mappable = ax.scatter(x_all[good], y_all[good], c=z_all[good], cmap="viridis", vmin=vmin,
                                       vmax=vmax, s=22 if mc else 90, marker="o" if mc else "s")
                 if bad.any():
                     ax.scatter(x_all[bad], y_all[bad], marker="x", color="#d62728", s=30,
                                label=f"not ok ({int(bad.sum())})")
+                if on_stop.any():
+                    ax.scatter(x_all[on_stop], y_all[on_stop], marker="^", color="#d62728", s=30,
+                               label=f"on a stop ({int(on_stop.sum())})")
+                if bad.any() or on_stop.any():
                     ax.legend(loc="upper right")
                 ax.set_title(f"{name_of(by)} = {panel}" if panel is not None and by else ylabel(metric))
             fig.supxlabel(name_of(pair[0]), fontsize=10)

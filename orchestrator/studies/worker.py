@@ -89,17 +89,19 @@ def forget_inherited_state() -> None:
 
 def _loop_key(s: Any) -> tuple[Any, ...]:
     """Everything `build_loop` reads: the design inputs and every signal, but of the plant only
-    what the blocks use (amplifier limit V_max, and g and L_a for a clay mass). Runs that differ
-    only in the plant share their blocks (they are not changed by a run: the master compiles them)."""
+    what the blocks use (amplifier limit V_max, g and L_a for a clay mass, and the stops the
+    figures measure). Runs that differ only in the plant share their blocks (they are not changed
+    by a run: the master compiles them)."""
     c, p = s.controller, s.plant.parameters
     return (tuple(sorted(c.design_parameters.values.items())), c.allow_negative_hover, c.sample_time,
-            c.method, c.Q, c.R, c.derivative_time_constant, s.observer, s.compensation, s.elevation,
-            s.travel, s.disturbances, s.excitations, s.sensor, s.max_angle, s.max_rate, s.stop_time,
-            p["V_max"], p["g"], p["L_a"])
+            c.method, c.Q, c.R, c.derivative_time_constant, c.hold_integrators_on_stop, c.motors_off_at,
+            s.observer, s.compensation, s.elevation, s.travel, s.disturbances, s.excitations, s.sensor,
+            s.max_angle, s.max_rate, s.stop_time,
+            p["V_max"], p["g"], p["L_a"], p["eps_min"], p["eps_max"], p["rho_min"], p["rho_max"])
 
 
 def failure_row(status: str, message: str) -> dict[str, Any]:
-    return {"status": status, "message": message, "metrics": None}
+    return {"status": status, "message": message, "limits": "", "metrics": None}
 
 
 def exception_text(exc: BaseException) -> str:
@@ -239,9 +241,9 @@ def _lockstep(study: Study, members: list[_Prepared], settings: Settings) -> Non
             getattr(recorder, "abort", lambda: None)()
         raise
     for m, plant, result in zip(ready, plants, results, strict=True):
-        metrics = result.metrics.to_dict()
-        m.row.update({"status": result.status, "message": result.message,
-                      "metrics": {k: v for k, v in metrics.items() if k not in ("status", "message")}})
+        # every number under its summary column (a reference change's figures flattened)
+        m.row.update({"status": result.status, "message": result.message, "limits": result.metrics.limits(),
+                      "metrics": result.metrics.flat()})
         _STATE.give_back(plant, result.status != "error", study.batch.group_size)
 
 
