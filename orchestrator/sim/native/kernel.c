@@ -231,10 +231,15 @@ static void metrics_add(const HeliKernel *k, HeliMetrics *m, const double *w, do
             m->max_dev_time[i] = t;
         }
     }
-    const int stops[4] = {y[0] <= m->stop[0], y[0] >= m->stop[1], y[1] <= m->stop[2], y[1] >= m->stop[3]};
-    const int on_stop = stops[0] || stops[1] || stops[2] || stops[3];
-    for (int i = 0; i < 4; i++) m->on_stop[i] += stops[i];
-    m->on_stop[4] += on_stop;
+    int on_stop = 0;
+    if (y[0] <= m->stop[0] || y[0] >= m->stop[1] || y[1] <= m->stop[2] || y[1] >= m->stop[3]) {
+        m->on_stop[0] += y[0] <= m->stop[0];
+        m->on_stop[1] += y[0] >= m->stop[1];
+        m->on_stop[2] += y[1] <= m->stop[2];
+        m->on_stop[3] += y[1] >= m->stop[3];
+        m->on_stop[4]++;
+        on_stop = 1;
+    }
     for (long i = 0; i < m->n_steps; i++) {
         HeliStep *s = &m->steps[i];
         if (t >= s->start && t < s->end) {
