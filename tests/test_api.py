@@ -278,3 +278,10 @@ def test_figure_labels_are_words_with_units() -> None:
     assert key_label(mc, "draw.mass") == "drawn mass: relative change of M_f, M_b, M_w (0.1 = +10 %)"
     assert metric_label("elevation_dip") == "elevation dip [rad]"
     assert metric_label("settling_time") == "settling time [s]"
+    assert metric_label("elevation_settling_time") == "elevation settling time (2 %) [s]"
+    assert metric_label("travel_2_overshoot") == "travel step 2: overshoot [%]"
+    assert metric_label("time_on_eps_min") == "time on the lower elevation stop [s]"
+    from heli3dof.sim.metrics import SCALARS
+    from heli3dof.studies.report import UNITS
+
+    assert set(UNITS) == set(SCALARS)  # every scalar figure has its unit
