@@ -137,7 +137,6 @@ def run(scenario: ScenarioLike, set: Mapping[str, Any] | None = None, *, control
     (and optionally `reset()`; it runs on the numpy path). A scenario whose file names code
     (`controller.type = "python"`) runs only with `allow_code=True`."""
     from .experiment.run import run_scenario
-    from .sim.metrics import compute_metrics
 
     s = load_scenario(scenario, set)
     if controller is not None:
@@ -148,7 +147,7 @@ def run(scenario: ScenarioLike, set: Mapping[str, Any] | None = None, *, control
                           "(heli3dof run: --allow-code)")
     start = _time.perf_counter()
     r = run_scenario(s)
-    return Result(s, r, compute_metrics(r), _time.perf_counter() - start)
+    return Result(s, r, r.metrics, _time.perf_counter() - start)  # the metrics of every sample
 
 
 def with_controller(s: Scenario, controller: Any) -> Scenario:
