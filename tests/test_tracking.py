@@ -112,3 +112,32 @@ def test_a_plan_the_plant_cannot_fly_is_refused() -> None:
         heli3dof.load_scenario(scenario(controller={"type": "tracking", "voltage_margin": 20.0}))
     with pytest.raises(heli3dof.ConfigError, match="observer's estimate of the deviation"):
         heli3dof.load_scenario(scenario(observer={"enabled": False}))
+
+
+def test_the_study_draws_both_servos_responses_side_by_side(tmp_path: Any) -> None:
+    o = heli3dof.batch("tracking-mismatch", workers=2, out=tmp_path,
+                       set={"monte_carlo.runs": 3, "stop_time": 12.0})
+    assert o.statuses == {"ok": 6}
+    from heli3dof.studies.report import read_summary
+
+    s = read_summary(o.folder / "summary.csv")
+    assert s["controller"] == ["lq-servo"] * 3 + ["tracking"] * 3 and s["limits"] == [""] * 6
+    tracking = [float(v) for v, c in zip(s["elevation_settling_time"], s["case"], strict=True)
+                if c == "tracking"]
+    assert max(tracking) < 3.0
+    assert (o.folder / "responses.png").stat().st_size > 20_000
+    assert len(list((o.folder / "traces").glob("*.csv"))) == 6
+
+
+def test_the_figures_command_writes_its_tables(tmp_path: Any) -> None:
+    import subprocess
+    import sys
+
+    out = tmp_path / "results.md"
+    proc = subprocess.run([sys.executable, "-m", "benchmarks.bench_tracking", "--runs", "2", "--out",
+                           str(out)], cwd=SCENARIOS.parent, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    text = out.read_text()
+    # four scenarios, the wind step and the Monte Carlo
+    assert text.count("| met |") == 6 and "MISSED" not in text
+    assert out.with_suffix(".json").is_file()

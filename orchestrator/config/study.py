@@ -146,6 +146,7 @@ class ReportSettings:
     metrics: tuple[str, ...] = DEFAULT_METRICS
     map: tuple[str, str] | None = None
     by: str | None = None
+    responses: tuple[str, ...] = ()  # signals drawn over time, every run (from the csv traces)
 
 
 @dataclass(frozen=True)

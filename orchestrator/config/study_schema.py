@@ -90,7 +90,7 @@ def study_from_dict(data: dict[str, Any], file: Path, given: Mapping[str, Any] |
     batch = _batch(top.table("batch"))
     output = _output(top.table("output"))
     study = Study(name, description, file, scenario_file, base, tuple(axes), mc, batch, output,
-                  _report(top.table("report"), [a.key for a in axes], mc))
+                  _report(top.table("report"), [a.key for a in axes], mc, output.traces))
     top.done()
     if study.n_runs > MAX_RUNS:  # every run's key and summary row is held in memory at the end
         key, value = ("monte_carlo.runs", study.n_samples) if mc else ("matrix", f"{study.n_runs} runs")
@@ -260,7 +260,8 @@ def _output(t: Table) -> OutputSettings:
     return OutputSettings(traces, figures, formats)
 
 
-def _report(t: Table, axis_keys: Sequence[str], mc: MonteCarlo | None) -> ReportSettings:
+def _report(t: Table, axis_keys: Sequence[str], mc: MonteCarlo | None,
+            traces: Sequence[str] = ()) -> ReportSettings:
     from ..sim.metrics import is_metric
 
     allowed = "a list of metric names: " + METRICS_ALLOWED
@@ -280,8 +281,24 @@ def _report(t: Table, axis_keys: Sequence[str], mc: MonteCarlo | None) -> Report
     by = t.raw("by", None, allowed)
     if by is not None and (not isinstance(by, str) or by not in columns):
         raise t.fail("by", by, allowed)
+    responses = _responses(t, traces)
     t.done()
-    return ReportSettings(metrics, (pair[0], pair[1]) if pair else None, by)
+    return ReportSettings(metrics, (pair[0], pair[1]) if pair else None, by, responses)
+
+
+def _responses(t: Table, traces: Sequence[str]) -> tuple[str, ...]:
+    """[report].responses: signals to draw over time for every run, from the CSV traces."""
+    from ..sim.loop import SIGNALS
+
+    allowed = "a list of signal names (" + ", ".join(n for n in SIGNALS if n != "time") + ")"
+    names = t.raw("responses", [], allowed)
+    if not isinstance(names, list) or not all(isinstance(n, str) and n in SIGNALS and n != "time"
+                                              for n in names):
+        raise t.fail("responses", names, allowed)
+    if names and "csv" not in traces:
+        raise t.fail("responses", names, "responses drawn from the runs' traces: set output.traces = "
+                                         "[\"csv\"] (and the base scenario's output.signals holds them)")
+    return tuple(dict.fromkeys(names))
 
 
 # --- validating every cell ------------------------------------------------------------------

@@ -567,7 +567,66 @@ def write_figures(folder: Path, study: Study) -> list[Path]:
             _suptitle(fig, f"{study.name} (simulated): {ylabel(metric)} over {name_of(pair[0])} x "
                          f"{name_of(pair[1])}{note}")
             out(f"map-{_slug(metric)}", fig)
+        if study.report.responses:
+            fig = responses_figure(Path(folder), study, data, by)
+            if fig is not None:
+                out("responses", fig)
     return written
+
+
+#: The reference each recorded angle is drawn against in `responses_figure`.
+REFERENCE_OF = {"elevation": "elevation_ref", "travel": "travel_ref"}
+
+
+def responses_figure(folder: Path, study: Study, data: dict[str, list[str]], by: str | None) -> Any:
+    """The runs' responses side by side: one column of panels per value of `by` (e.g. the case:
+    the controllers), one row per signal of `[report].responses`, every run's trace
+    (`traces/<run id>.csv`) as a thin line and the reference dashed; runs not ok in red. None
+    when no trace is there."""
+    from fmpy.util import read_csv
+    from matplotlib.figure import Figure
+
+    from ..output.plots import COLOURS
+    from ..sim.loop import SIGNALS
+
+    names = list(study.report.responses)
+    palette = [c for c in COLOURS if c != "#d62728"]  # red marks the runs not ok
+    groups: dict[str, list[int]] = {}
+    for i in range(len(data["run"])):
+        groups.setdefault(data[by][i] if by else "all runs", []).append(i)
+    traces = {i: folder / "traces" / f"{data['run_id'][i]}.csv" for i in range(len(data["run"]))}
+    if not any(p.is_file() for p in traces.values()):
+        return None
+    fig = Figure(figsize=(4.8 * len(groups) + 0.8, 2.6 * len(names) + 0.6), layout="constrained")
+    axes = np.array(fig.subplots(len(names), len(groups), sharex=True, sharey="row", squeeze=False))
+    for col, (group, members) in enumerate(groups.items()):
+        shown = 0
+        for i in members:
+            if not traces[i].is_file():
+                continue
+            trace = read_csv(str(traces[i]))
+            bad = data["status"][i] != "ok" or bool(data["limits"][i])
+            for row, name in enumerate(names):
+                if name not in (trace.dtype.names or ()):
+                    continue
+                ax = axes[row, col]
+                ax.plot(trace["time"], trace[name], lw=0.6, alpha=0.9 if bad else 0.35,
+                        color="#d62728" if bad else palette[col % len(palette)])
+                ref = REFERENCE_OF.get(name)
+                if shown == 0 and ref in (trace.dtype.names or ()):
+                    ax.plot(trace["time"], trace[ref], color="k", lw=1.0, ls="--", label="reference")
+            shown += 1
+        axes[0, col].set_title(f"{key_label(study, by)} = {group} ({shown} runs)" if by else f"{shown} runs")
+    for row, name in enumerate(names):
+        unit = SIGNALS[name].replace("N.m", "N·m")
+        axes[row, 0].set_ylabel(f"{name.replace('_', ' ')} [{unit}]")
+        if name in REFERENCE_OF:
+            axes[row, 0].legend(loc="best", fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    samples = f", {study.n_samples} Monte Carlo samples each" if study.monte_carlo else ""
+    _suptitle(fig, f"{study.name} (simulated): responses{samples}; runs not ok or at a limit in red")
+    return fig
 
 
 def tick_label(value: str) -> str:
