@@ -90,6 +90,11 @@ def ours_once(ctx: Context, engine: str = "auto", controller: Callable[[], Any] 
     loop = paper_loop(ctx.design, ctx.horizon)
     if controller is not None:
         loop.controller = controller()
+    return loop_once(ctx, loop, engine)
+
+
+def loop_once(ctx: Context, loop: Loop, engine: str) -> Sample:
+    """`run_loop` of `loop` on a new FMUPlant of the context: the run timed, the plant's setup apart."""
     t0 = time.perf_counter()
     plant = FMUPlant(ctx.fmu, ctx.params, initial_inputs=ctx.hover)
     t1 = time.perf_counter()
@@ -109,16 +114,7 @@ def scenario_once(ctx: Context, changes: dict[str, Any], engine: str = "native")
 
     scenario = load_scenario("paper-exact", {"stop_time": ctx.horizon, "disturbance.0.time": ONSET,
                                              **changes})
-    loop = build_loop(scenario)
-    t0 = time.perf_counter()
-    plant = FMUPlant(ctx.fmu, ctx.params, initial_inputs=ctx.hover)
-    t1 = time.perf_counter()
-    result = run_loop(plant, loop, engine=engine)
-    t2 = time.perf_counter()
-    plant.close()
-    if result.status != "ok":
-        raise RuntimeError(f"the run ended '{result.status}': {result.message}")
-    return Sample(t2 - t1, t1 - t0, result)
+    return loop_once(ctx, build_loop(scenario), engine)
 
 
 def make_context(horizon: float, repeats: int, workdir: Path) -> Context:

@@ -105,6 +105,11 @@ def test_user_error_is_one_line_and_status_2(tmp_path: Path, files: dict[str, st
                                              expected: list[str]):
     _write(tmp_path, files)
     proc = subprocess.run([*heli3dof(), *args], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert_one_line_error(proc, expected)
+
+
+def assert_one_line_error(proc: subprocess.CompletedProcess[str], expected: list[str]) -> None:
+    """Exit 2, one line on stderr holding every text of `expected`, nothing on stdout, no traceback."""
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr and proc.stdout == ""
     lines = proc.stderr.splitlines()

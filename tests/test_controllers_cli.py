@@ -13,6 +13,7 @@ import pytest
 from heli3dof.paths import SCENARIOS
 
 from .test_cli import heli3dof
+from .test_cli_errors import assert_one_line_error
 
 HEAD = "stop_time = 1.0\n[output]\nformats = ['json']\n[controller]\n"
 GOOD = {"A": [[1.0]], "B": [[0.0, 0.0]], "C": [[0.0], [0.0]], "D": [[1.0, 0.0], [0.0, 1.0]]}
@@ -86,12 +87,7 @@ def test_a_bad_controller_is_one_line_status_2_and_no_run_folder(tmp_path: Path,
     _write(tmp_path, {"s.toml": HEAD + controller, **files})
     proc = subprocess.run([*heli3dof(), "run", "s.toml", "--out", "out", *extra], cwd=tmp_path,
                           capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2, proc.stderr
-    assert "Traceback" not in proc.stderr and proc.stdout == ""
-    lines = proc.stderr.splitlines()
-    assert len(lines) == 1, proc.stderr
-    for text in expected:
-        assert text in lines[0], (text, lines[0])
+    assert_one_line_error(proc, expected)
     assert not (tmp_path / "out").exists()
 
 
