@@ -462,7 +462,7 @@ name = "free"
 set = {{}}
 [[case]]
 name = "stopped"   # the lower stop 10 mrad above the reference: the arm lies on it, never below 0
-set = {{ plant = {{ overrides = {{ eps_min = 0.01, eps0 = 0.01 }} }} }}
+set = {{ plant = {{ overrides = {{ eps_min = 0.01, eps0 = 0.01 }} }}, reference = {{ beyond_stops = true }} }}
 [report]
 metrics = ["elevation_dip", "max_elevation_deviation"]
 """

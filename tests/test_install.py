@@ -150,7 +150,8 @@ def test_installed_wheel_runs_without_a_compiler_and_matches_the_checkout(
     assert metrics[0] == metrics[1]
     wheel_study, checkout_study = tmp_path / "wheel" / "small", tmp_path / "checkout" / "small"
     signals = sorted(p.relative_to(checkout_study) for p in checkout_study.rglob("*.csv"))
-    assert Path("summary.csv") in signals and len(signals) == 5, signals  # and the 4 runs' traces
+    # the summary, the worst runs and the 4 runs' traces
+    assert {Path("summary.csv"), Path("worst.csv")} <= set(signals) and len(signals) == 6, signals
     for relative in signals:
         assert filecmp.cmp(wheel_study / relative, checkout_study / relative, shallow=False), relative
 
