@@ -39,11 +39,13 @@ def make_loop(observer: bool = True, noise: bool = False, mode: str = "exact", s
         excitation=volts)
 
 
-def block_loop(plant: FMUPlant, loop: Loop) -> np.ndarray:
-    """The loop of heli3dof.sim.master written out with the blocks' own step methods."""
+def block_loop(plant: FMUPlant, loop: Loop, delay: int = 0) -> np.ndarray:
+    """The loop of heli3dof.sim.master written out with the blocks' own step methods; with
+    `delay` 1 the plant steps with the voltages of the sample before (hover before the first)."""
     n, Ts = loop.n_samples, loop.sample_time
     out = np.zeros((n, len(SIGNALS)))
     u_applied = np.zeros(2)
+    held = np.array([loop.u0, loop.u0])
     for k in range(n):
         t = k * Ts
         y = plant.outputs().copy()
@@ -75,7 +77,8 @@ def block_loop(plant: FMUPlant, loop: Loop) -> np.ndarray:
         row[COLUMN["w_d"]:COLUMN["w_d"] + 3] = w
         row[COLUMN["V_f_exc"]:COLUMN["V_f_exc"] + 2] = exc
         if k < n - 1:
-            plant.step(t, Ts, np.r_[v, w])
+            plant.step(t, Ts, np.r_[v if delay == 0 else held, w])
+        held = v
     return out
 
 
@@ -97,6 +100,21 @@ def test_compiled_loop_equals_the_blocks(observer: bool, noise: bool, excitation
     assert np.abs(compiled[:, COLUMN["elevation"]]).max() > 1e-3  # the loop did something
     exc = compiled[:, COLUMN["V_f_exc"]:COLUMN["V_b_exc"] + 1]
     assert (np.abs(exc).max() > 0.4) == excitation
+
+
+@pytest.mark.parametrize("observer", [True, False], ids=["observer", "derivative-filter"])
+def test_a_computation_delay_equals_the_blocks_with_the_voltage_held_one_sample(observer: bool) -> None:
+    """Loop.delay_samples = 1: the plant gets the voltage computed one sample before (hover over
+    the first sample), the controller runs as without the delay (its observer takes its own last
+    output as applied); the blocks written out that way agree, and the delay changes the run."""
+    loop = make_loop(observer, excitation=True)
+    loop.delay_samples = 1
+    delayed = run_loop(fmu(), loop).data
+    blocks = block_loop(fmu(), make_loop(observer, excitation=True), delay=1)
+    assert np.abs(delayed - blocks).max() < 1e-11
+    undelayed = run_loop(fmu(), make_loop(observer, excitation=True)).data
+    e = COLUMN["elevation"]
+    assert np.abs(delayed[:, e] - undelayed[:, e]).max() > 1e-5
 
 
 EXCITED = {

@@ -201,6 +201,33 @@ def test_gates_run_in_the_kernel(quantise: bool) -> None:
     assert not np.array_equal(held["u_f"][first + 2:], free["u_f"][first + 2:])
 
 
+@pytest.mark.parametrize("observer", [True, False], ids=["observer", "derivative-filter"])
+def test_a_computation_delay_runs_in_the_kernel(observer: bool) -> None:
+    """Loop.delay_samples = 1 (the plant gets the voltages of the sample before): the kernel runs it
+    bitwise as the Python path, in a group with runs without the delay, whose numbers stay those
+    of their runs alone; the motor cut is delayed by one sample too."""
+    def loops() -> list[Loop]:
+        out = [make_loop(observer, stop_time=2.0, excitation=True) for _ in range(3)]
+        out[0].delay_samples = out[2].delay_samples = 1
+        out[2].motors_off_at = 1.5
+        return out
+
+    out = {e: run_loops([fmu(name=f"{e}{i}") for i in range(3)], loops(), engine=e)
+           for e in ("python", "native")}
+    for a, b in zip(out["python"], out["native"], strict=True):
+        assert_same(a, b)
+    for i, loop in enumerate(loops()):
+        assert_same(run_loops([fmu(name=f"alone{i}")], [loop])[0], out["native"][i])
+    delayed, plain, cut = out["native"]
+    assert not np.array_equal(delayed["elevation"], plain["elevation"])
+    off = int(round(1.5 / 1e-3))
+    assert (cut["V_f"][off:] == 0.0).all() and cut["V_f"][off - 1] != 0.0
+    # the plant gets 0 V one sample after the controller gives it: the rates part from the
+    # delayed run's one sample later than the voltages do
+    assert np.array_equal(cut["elevation_rate"][:off + 2], delayed["elevation_rate"][:off + 2])
+    assert cut["elevation_rate"][off + 2] != delayed["elevation_rate"][off + 2]
+
+
 def test_runs_with_the_same_time_signals_share_them_and_keep_their_numbers() -> None:
     """The time signals are sampled once per distinct set (the stateful rate limiter and the
     seeded gusts included): two runs alike share one, the others have their own; every run's

@@ -287,6 +287,8 @@ def test_wrong_types_are_refused(tmp_path: Path, text: str, key: str):
     ("stop_time = 1\n[design]\nparameters = 'quanser-catalog'\n", "design.parameters", "hover voltage"),
     ("stop_time = 1\n[controller]\nmethod = 'lqr'\n", "controller.method", "'riccati', 'lmi'"),
     ("stop_time = 1\n[controller]\nR = [1, 0]\n", "controller.R", "> 0"),
+    ("stop_time = 1\n[controller]\ndelay_samples = 2\n", "controller.delay_samples", "0 (the voltage"),
+    ("stop_time = 1\n[controller]\ndelay_samples = -1\n", "controller.delay_samples", ">= 0"),
     ("stop_time = 1\n[controller]\nQ = [1, 1, 1, 1, 1, 1, 1, -1]\n", "controller.Q", ">= 0"),
     ("stop_time = 1\n[observer]\npoles = [-1, -2, -3, -4, -5, -6, 7]\n", "observer.poles", "negative"),
     ("stop_time = 1\n[observer]\npoles = [-1, -2, -3, -4, -5, -6, [-7, 1]]\n", "observer.poles", "conjugate"),

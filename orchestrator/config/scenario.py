@@ -20,6 +20,8 @@ DISTURBANCE_TYPES = ("step", "ramp", "gust", "clay")
 REFERENCE_TYPES = ("constant", "steps", "ramp")
 #: [controller] type: the paper's LQ servo, a user's discrete state space, a user's Python object.
 CONTROLLER_TYPES = ("lq-servo", "state-space", "python")
+#: [controller] delay_samples: samples between the measurement and the voltage it gives.
+DELAY_SAMPLES = (0, 1)
 #: [controller] keys of the LQ servo alone.
 LQ_SERVO_KEYS = ("method", "Q", "R", "derivative_time_constant", "hold_integrators_on_stop")
 EXCITATION_INPUTS = ("both", "V_f", "V_b")
@@ -64,6 +66,7 @@ class ControllerSpec:
     derivative_time_constant: float        # s, used without the observer
     hold_integrators_on_stop: bool = False  # conditional integration while the arm rests on its stop
     motors_off_at: float = math.inf         # s: the motors are cut (0 V) from this time on
+    delay_samples: int = 0                  # 0, or 1: the voltage computed at t_k acts over [t_k+1, t_k+2]
     type: str = "lq-servo"                  # lq-servo | state-space | python
     linear: LinearController | None = None  # state-space: the checked matrices
     entry: str = ""                         # python: "/abs/path.py:Class" or "module:Class"

@@ -40,6 +40,7 @@ from .keys import BUILTIN_FMUS
 from .scenario import (
     CONTROLLER_TYPES,
     DEFAULT_FORMATS,
+    DELAY_SAMPLES,
     DISTURBANCE_INPUTS,
     DISTURBANCE_TYPES,
     EXCITATION_INPUTS,
@@ -268,14 +269,20 @@ def _controller(d: Table, c: Table, plant: PlantSpec, plant_table: Table, here: 
     tau = c.number("derivative_time_constant", 0.01, gt=0.0, unit="s")
     hold = c.boolean("hold_integrators_on_stop", False)
     off = c.number("motors_off_at", math.inf, ge=0.0, unit="s")
+    delay = c.integer("delay_samples", 0, ge=0)
+    if delay not in DELAY_SAMPLES:
+        raise c.fail("delay_samples", delay, "0 (the voltage computed at t_k acts over [t_k, t_k+1]) or 1 "
+                                             "(over [t_k+1, t_k+2]: one sample of computation delay, as "
+                                             "parallel co-simulation masters and many real-time "
+                                             "controllers run it)")
     linear, entry, args = None, "", dict[str, Any]()
     if kind == "state-space":
         linear = _state_space(c, here, ts)
     elif kind == "python":
         entry, args = _python_entry(c, here)
     c.done()
-    return ControllerSpec(design_set, allow_negative, ts, method, Q, R, tau, hold, off, kind, linear, entry,
-                          args)
+    return ControllerSpec(design_set, allow_negative, ts, method, Q, R, tau, hold, off, delay, kind, linear,
+                          entry, args)
 
 
 #: [controller] keys of a state space given inline; `file` names a .npz or .mat file instead.

@@ -114,7 +114,7 @@ def build_loop(scenario: Scenario) -> Loop:
                             signal(scenario.travel, scenario.stop_time)),
         disturbances=disturbances, excitation=excitation, max_angle=scenario.max_angle,
         max_rate=scenario.max_rate, integrator_hold_below=_hold_below(scenario),
-        motors_off_at=c.motors_off_at)
+        motors_off_at=c.motors_off_at, delay_samples=c.delay_samples)
 
 
 def controller_block(scenario: Scenario, d: Design) -> LQServo | StateSpaceController | PythonController:

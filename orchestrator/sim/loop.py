@@ -76,6 +76,9 @@ class Loop:
     # integrators hold (conditional integration, no windup on the stop); -inf: always integrate
     integrator_hold_below: float = -math.inf
     motors_off_at: float = math.inf    # s: from the first sample at or after it, both motors get 0 V
+    # samples of computation delay: 0, the voltage computed at t_k acts over [t_k, t_k+1]; 1, over
+    # [t_k+1, t_k+2] (hover u0 over the first sample), as a parallel co-simulation master runs it
+    delay_samples: int = 0
 
     @property
     def n_samples(self) -> int:

@@ -16,6 +16,13 @@ At each controller sample `t_k = k Ts` (Gauss-Seidel, zero-order hold, no extrap
 A voltage computed at `t_k` acts over `[t_k, t_k+1)`, so it shows in a measured angle one sample
 later: the one-sample delay inherent to co-simulation, which a monolithic reference of the same
 loop (`heli3dof.sim.monolithic`) shares, so the two differ only by the plant's integration.
+
+With `Loop.delay_samples = 1` the plant gets in step 7 the voltages computed one sample before
+(hover `u0` over the first sample): the voltage over `[t_k, t_k+1)` comes from the measurement
+at `t_k-1`, as masters that step all components in parallel and then exchange values run the
+loop (libcosim's fixed-step algorithm, fmpy's `simulate_ssp`). The controller does not know: its
+observer takes its own last output as the voltage applied, and the recorded `V_f`, `V_b` are its
+output at `t_k`.
 """
 
 from __future__ import annotations
@@ -186,7 +193,8 @@ def _kernel_refusal(plants: Sequence[Plant], loops: Sequence[Loop],
              "reference": (Reference,)}
     fields = set(Loop.__dataclass_fields__)
     extra = fields - set(known) - {"sample_time", "stop_time", "u0", "disturbances", "excitation",
-                                    "max_angle", "max_rate", "integrator_hold_below", "motors_off_at"}
+                                    "max_angle", "max_rate", "integrator_hold_below", "motors_off_at",
+                                    "delay_samples"}
     for loop in loops:
         for name, types in known.items():
             block = getattr(loop, name)
@@ -241,6 +249,10 @@ class _State:
         self.off_sample = np.array([self.n if not math.isfinite(lp.motors_off_at)
                                     else int(math.ceil(lp.motors_off_at / self.Ts - 1e-9)) for lp in loops],
                                    dtype=np.int64)
+        # the computation delay: runs whose plant gets the voltages of the sample before, and those
+        # voltages (hover before the first sample)
+        self.delay = np.array([lp.delay_samples for lp in loops], dtype=np.int32)
+        self.held = np.array([[c.u0, c.u0] for c in compiled], dtype=float).reshape(R, 2)
         self.ended = np.full(R, self.n, dtype=np.int64)
         # 0 going or done, 1 diverged, 2 plant error, 3 the Python controller failed
         self.status = np.zeros(R, dtype=np.int32)
@@ -281,7 +293,7 @@ def _run_native(state: _State, recorders: Sequence[Recorder], record_every: int,
                     np.array([x.compensation_gain for x in state.compiled], dtype=float), state.limits,
                     state.hold_below, state.off_sample, exo_source.index, c.quantised, c.observer, Ts, n,
                     every, int(FINAL_WINDOW / (Ts * every)) + 4, state.ended, state.status,
-                    state.fmi_status, state.y_end)
+                    state.fmi_status, state.y_end, state.delay, state.held)
     try:
         wants = [getattr(r, "wants_samples", True) for r in recorders]
         places = [getattr(r, "rows_for", None) if w else None for r, w in zip(recorders, wants, strict=True)]
@@ -354,6 +366,10 @@ def _python_engine(state: _State) -> Engine:
     holding, cutting = bool(np.isfinite(state.hold_below).any()), bool((state.off_sample < n).any())
     g_now, g_next = per_run(W[:, L.g:L.one]), per_run(W[:, L.out + L.nc:L.cmd])
     python = _PythonControllers(state)
+    # the computation delay (Loop.delay_samples): the plant steps with the voltages held from the
+    # sample before, the row gets this sample's back after the step
+    delayed = np.nonzero(state.delay)[0]
+    W_V, held = W[:, L.V:L.V + 2], state.held
     q_e = q_k[..., 0] if quantised else 1.0  # the measured elevation: counts q, or the angle itself
     step_all = stepper.step
     add, divide, floor, multiply, reduce = np.add, np.divide, np.floor, np.multiply, np.add.reduce
@@ -397,7 +413,14 @@ def _python_engine(state: _State) -> Engine:
             rows[:, i] = W
             if k == n - 1:
                 return i + 1
-            if step_all(k * Ts) >= 0:
+            if len(delayed):
+                now = W_V[delayed]
+                W_V[delayed] = held[delayed]
+                held[delayed] = now
+            failed = step_all(k * Ts)
+            if len(delayed):
+                W_V[delayed] = held[delayed]
+            if failed >= 0:
                 for r in range(R):
                     if ended[r] == n and _failed(stepper, r):
                         ended[r], status[r] = k + 1, 2

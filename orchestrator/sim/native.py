@@ -148,7 +148,7 @@ class HeliKernel(ctypes.Structure):
                  ("n", ctypes.c_long), ("every", ctypes.c_long)]
     _fields_ += [(name, ctypes.c_void_p) for name in
                  ("F", "q", "v_max", "u0", "gain", "limits", "hold_below", "off_sample", "source", "W",
-                  "plants", "ended", "status", "fmi_status", "y_end", "metrics")]
+                  "plants", "ended", "status", "fmi_status", "y_end", "metrics", "delay", "held")]
 
 
 MAX_COLUMNS = 128  # kernel.c: the widest input of the affine map
@@ -162,7 +162,8 @@ class Kernel:
     nout x ns, C order); `q` (runs x 3), `v_max`, `u0` (V), `gain` (compensation, V per N m) per
     run, `limits` (runs x 6), `hold_below` (runs, rad) and `off_sample` (runs, int64: the gates of
     `heli3dof.sim.loop.Loop`), `source` (runs, int64: which of the exogenous blocks of `run` a run
-    reads); `ended` (int64), `status` (int32), `fmi_status` (int32), `y_end`
+    reads), `delay` (runs, int32: 1 where the plant gets the voltages of the sample before, which
+    `held`, runs x 2, V, holds); `ended` (int64), `status` (int32), `fmi_status` (int32), `y_end`
     (runs x 6) are written by the kernel. The metrics of the samples `every` keeps are kept per run
     in `metrics` (HeliMetrics), their last `tail_capacity` samples' [t, w_d_est, w_d] in `tails`.
     """
@@ -171,13 +172,15 @@ class Kernel:
                  q: np.ndarray, v_max: np.ndarray, u0: np.ndarray, gain: np.ndarray, limits: np.ndarray,
                  hold_below: np.ndarray, off_sample: np.ndarray, source: np.ndarray, quantised: bool,
                  observer: bool, h: float, n: int, every: int, tail_capacity: int, ended: np.ndarray,
-                 status: np.ndarray, fmi_status: np.ndarray, y_end: np.ndarray) -> None:
+                 status: np.ndarray, fmi_status: np.ndarray, y_end: np.ndarray, delay: np.ndarray,
+                 held: np.ndarray) -> None:
         L: Any = layout
         arrays = {"F": F, "q": q, "v_max": v_max, "u0": u0, "gain": gain, "limits": limits,
                   "hold_below": hold_below, "off_sample": off_sample, "source": source, "W": W,
-                  "ended": ended, "status": status, "fmi_status": fmi_status, "y_end": y_end}
+                  "ended": ended, "status": status, "fmi_status": fmi_status, "y_end": y_end,
+                  "delay": delay, "held": held}
         types = {"ended": np.int64, "off_sample": np.int64, "source": np.int64, "status": np.int32,
-                 "fmi_status": np.int32}
+                 "fmi_status": np.int32, "delay": np.int32}
         for name, a in arrays.items():
             if a.dtype != types.get(name, np.float64) or not a.flags.c_contiguous:
                 raise ValueError(f"Kernel: {name} must be a C-contiguous {types.get(name, np.float64)} array")

@@ -97,8 +97,9 @@ def _loop_key(s: Any) -> tuple[Any, ...]:
     c, p = s.controller, s.plant.parameters
     return (tuple(sorted(c.design_parameters.values.items())), c.allow_negative_hover, c.sample_time,
             c.method, c.Q, c.R, c.derivative_time_constant, c.hold_integrators_on_stop, c.motors_off_at,
-            c.type, c.linear, s.observer, s.compensation, s.elevation, s.travel, s.disturbances,
-            s.excitations, s.sensor, s.max_angle, s.max_rate, s.stop_time, p["V_max"], p["g"], p["L_a"])
+            c.delay_samples, c.type, c.linear, s.observer, s.compensation, s.elevation, s.travel,
+            s.disturbances, s.excitations, s.sensor, s.max_angle, s.max_rate, s.stop_time, p["V_max"], p["g"],
+            p["L_a"])
 
 
 def failure_row(status: str, message: str) -> dict[str, Any]:

@@ -9,7 +9,8 @@
  *   g' <- g while the measured elevation is at or below hold_below (conditional integration)
  *   xc, g <- xc', g';  V = clip(cmd, -V_max, V_max), or 0 from the sample off_sample on (motors cut)
  *   record the sample as the columns of SIGNALS (when the run records), add it to the run's
- *   metrics (when it is kept); set the inputs, doStep(k h, h), get the outputs.
+ *   metrics (when it is kept); set the inputs, doStep(k h, h), get the outputs (with a computation
+ *   delay, the voltage inputs are those of the sample before: V and the held pair swap around the step).
  *
  * The arithmetic is numpy's, operation for operation, so that a run's numbers equal those of the
  * Python path bitwise: F s is the elementwise products summed as numpy's add.reduce sums a
@@ -80,6 +81,8 @@ typedef struct {
     int *fmi_status;            /* runs: the FMI status of a failed step */
     double *y_end;              /* runs x 6: the outputs that ended a diverged run */
     HeliMetrics *metrics;       /* runs */
+    const int *delay;           /* runs: 1 when the plant steps with the voltages of the sample before */
+    double *held;               /* runs x 2: those voltages (V), for the runs with delay */
 } HeliKernel;
 
 long heli_kernel_run(const HeliKernel *k, long k0, long count, const double *exo, long exo_capacity,
@@ -222,7 +225,20 @@ static int sample(const HeliKernel *k, size_t r, long kg, const double *exo, con
     if (out) record(k, r, w, t, out);
     if (kg % k->every == 0 || kg == k->n - 1) metrics_add(k, &k->metrics[r], w, t);
     if (kg == k->n - 1) return 0;
+    double *held = k->held + 2 * r;
+    const int delayed = k->delay[r];
+    if (delayed) {  /* the plant gets the voltages of the sample before; the row keeps this sample's */
+        for (int i = 0; i < 2; i++) {
+            const double now = w[k->v + (size_t)i];
+            w[k->v + (size_t)i] = held[i];
+            held[i] = now;
+        }
+    }
     int s_fmi = heli_step_one(&k->plants[r], t, k->h);
+    if (delayed) {
+        w[k->v] = held[0];
+        w[k->v + 1] = held[1];
+    }
     if (s_fmi > 1) {
         k->ended[r] = kg + 1;
         k->status[r] = 2;
