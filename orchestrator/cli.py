@@ -174,9 +174,16 @@ LAZY_COMMANDS = (
      "and write a parameter set (docs/identification.md).",
      ("1: the fit failed or its check did not hold",), ".identification.command", "add_identify_arguments",
      "identify_main"),
-    ("export-ssp", "the plant FMU and its parameter sets as an SSP package",
-     "Write an SSP package (.ssp) holding the plant FMU and parameter sets as .ssv files, "
-     "for other FMI tools.", (), ".output.ssp", "add_export_ssp_arguments", "export_ssp_main"),
+    ("export-ssp", "the plant FMU and its parameter sets, or a scenario's closed loop, as an SSP package",
+     "Write an SSP package (.ssp) holding the plant FMU and parameter sets as .ssv files, or with "
+     "--closed-loop a scenario's whole experiment (plant, controller FMU, the plant's set, sample and "
+     "stop time), for other FMI tools (docs/other-tools.md).", (), ".experiment.export",
+     "add_export_ssp_arguments", "export_ssp_main"),
+    ("export-controller", "a scenario's controller side as an FMU (FMI 2.0 Co-Simulation)",
+     "Write the controller side of a scenario as it runs in `heli3dof run` (encoders, observer, "
+     "servo, compensation, amplifier limit, with its signals as a table) as an FMU for other FMI "
+     "tools (docs/other-tools.md).", (), ".experiment.export", "add_export_controller_arguments",
+     "export_controller_main"),
     ("batch", "run a study file: many runs on a process pool or Dask (docs/batch.md)",
      "Run a study (docs/batch.md): sweeps, cases, Monte Carlo, plant swaps, on a process pool "
      "or Dask, resumable (runs already on disk are kept), with a summary (CSV, Parquet) and "

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 import pickle
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -517,6 +517,19 @@ class _Exogenous:
         sources = np.zeros((len(self.sources), count, 7))
         self.fill_sources(sources, k0, count, Ts)
         exo[:count] = sources[self.index].swapaxes(0, 1)
+
+
+def exogenous_samples(loop: Loop, chunk: int = CHUNK_MAX) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """The loop's signals known in advance as the master samples them, chunk by chunk: (times,
+    values) with values (count x 7) the columns [w_d, w_p, w_t, r_eps, r_lam, V_f_exc, V_b_exc]
+    at the samples t_0 ... t_N (for the controller FMU's signal table)."""
+    source = _Exogenous([loop])
+    n, Ts = loop.n_samples, loop.sample_time
+    block = np.zeros((1, chunk, 7))
+    for k0 in range(0, n, chunk):
+        count = min(chunk, n - k0)
+        source.fill_sources(block, k0, count, Ts)
+        yield np.arange(k0, k0 + count) * Ts, block[0, :count].copy()
 
 
 class _Noise:
