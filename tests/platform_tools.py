@@ -28,11 +28,12 @@ def find_tool(*candidates: str, package: str) -> str:
     raise LookupError(f"{candidates[0]} not found (apt-get install {package})")
 
 
-def build_driver(platform: Platform, out: Path, sources: Path) -> Path:
-    """The driver compiled with the platform's compiler (value references from `sources`)."""
-    exe = out / f"fmu_trajectory-{platform.name}{'.exe' if platform.extension == '.dll' else ''}"
+def build_driver(platform: Platform, out: Path, sources: Path, driver: Path = DRIVER) -> Path:
+    """A driver (default: the plant's trajectory) compiled with the platform's compiler (value
+    references from `sources`)."""
+    exe = out / f"{driver.stem}-{platform.name}{'.exe' if platform.extension == '.dll' else ''}"
     link = ["-static"] if platform.extension == ".dll" else ["-ldl"]
-    command = [platform.compiler, *CFLAGS, "-I", str(fmi_headers()), "-I", str(sources), str(DRIVER),
+    command = [platform.compiler, *CFLAGS, "-I", str(fmi_headers()), "-I", str(sources), str(driver),
                "-o", str(exe), *link]
     result = subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT)
     if result.returncode != 0:
