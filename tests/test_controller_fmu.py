@@ -29,6 +29,7 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
 
 import heli3dof
 from heli3dof.config.scenario_schema import load_scenario
@@ -61,20 +62,39 @@ CASES = {
 
 
 class Slave:
-    """An FMU as fmpy's FMU2Slave, with its value references by name."""
+    """An FMU as fmpy's FMU2Slave or FMU3Slave, with its value references by name."""
 
     def __init__(self, path: Path | str, name: str, folder: Path) -> None:
         md = read_model_description(str(path))
         self.folder = extract(str(path), str(folder / name))
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.folder,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self.version = int(md.fmiVersion[0])
+        kind = FMU2Slave if self.version == 2 else FMU3Slave
+        self.fmu = kind(guid=md.guid, unzipDirectory=self.folder,
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
 
     def get(self, names: list[str]) -> list[float]:
-        return list(self.fmu.getReal([self.vr[n] for n in names]))
+        vrs = [self.vr[n] for n in names]
+        return list(self.fmu.getReal(vrs) if self.version == 2 else self.fmu.getFloat64(vrs))
 
     def set(self, values: dict[str, float]) -> None:
-        self.fmu.setReal([self.vr[n] for n in values], [float(v) for v in values.values()])
+        vrs, numbers = [self.vr[n] for n in values], [float(v) for v in values.values()]
+        if self.version == 2:
+            self.fmu.setReal(vrs, numbers)
+        else:
+            self.fmu.setFloat64(vrs, numbers)
+
+    def start(self) -> None:
+        """Instantiated, in initialisation mode from t = 0."""
+        self.fmu.instantiate()
+        if self.version == 2:
+            self.fmu.setupExperiment(startTime=0.0)
+            self.fmu.enterInitializationMode()
+        else:
+            self.fmu.enterInitializationMode(startTime=0.0)
+
+    def set_integer(self, name: str, value: int) -> None:
+        (self.fmu.setInteger if self.version == 2 else self.fmu.setInt32)([self.vr[name]], [value])
 
 
 def parallel_loop(scenario: Any, controller: Path, folder: Path,
@@ -82,15 +102,14 @@ def parallel_loop(scenario: Any, controller: Path, folder: Path,
     """Plant and controller FMUs in a plain parallel loop (both step from t_k, then the outputs are
     exchanged); the plant starts with the scenario's set and the controller's first outputs, or
     with `first_volts` on every input (fmpy's master: 0). Rows [angles..., V_f, V_b] at t_0 ... t_N."""
-    plant, ctl = Slave(resolve_fmu("builtin"), "plant", folder), Slave(controller, "controller", folder)
+    ctl = Slave(controller, "controller", folder)
+    plant = Slave(resolve_fmu("builtin" if ctl.version == 2 else "builtin-fmi3"), "plant", folder)
     n, Ts = round(scenario.stop_time / scenario.controller.sample_time), scenario.controller.sample_time
     for s in (plant, ctl):
-        s.fmu.instantiate()
-        s.fmu.setupExperiment(startTime=0.0)
-        s.fmu.enterInitializationMode()
+        s.start()
     values = scenario.plant.parameters.values
     plant.set({k: v for k, v in values.items() if k != "model"})
-    plant.fmu.setInteger([plant.vr["model"]], [int(values["model"])])
+    plant.set_integer("model", int(values["model"]))
     start = ctl.get(PLANT_INPUTS) if first_volts is None else [first_volts] * 5
     plant.set(dict(zip(PLANT_INPUTS, start, strict=True)))
     ctl.set(dict(zip(ANGLES, plant.get(ANGLES), strict=True)))
@@ -140,6 +159,20 @@ def test_the_exported_controller_is_the_run_with_one_sample_of_delay(case: str, 
     assert (loop[0, 3:] == load_scenario(spec, changes).controller.design_parameters.u0).all()
     undelayed = heli3dof.run(spec, set=changes)
     assert np.abs(undelayed["elevation"] - ref[:, 0]).max() > 1e-5
+
+
+@pytest.mark.parametrize("case", ["paper-exact", "state-space"])
+def test_the_fmi3_controller_is_the_run_with_one_sample_of_delay(case: str, tmp_path: Path) -> None:
+    """The FMI 3.0 FMU of the same export with the FMI 3.0 plant: bitwise the run (FMI 3 plant)."""
+    from fmpy.validation import validate_fmu
+
+    spec, changes = CASES[case]
+    scenario = load_scenario(spec, changes)
+    fmu = export_controller(scenario, tmp_path / "fmi3.fmu", [host()], version=3)
+    assert validate_fmu(str(fmu)) == []
+    loop = parallel_loop(scenario, fmu, tmp_path)
+    ref = reference(spec, {**changes, "plant.fmu": "builtin-fmi3"})
+    assert np.array_equal(loop[:, :3], ref[:, :3]) and np.array_equal(loop[1:, 3:], ref[:-1, 3:])
 
 
 def test_the_fmus_parameters_are_the_compiled_map(exported: dict[str, Path]) -> None:
@@ -270,17 +303,13 @@ def test_fmpy_simulate_ssp(case: str, ssps: dict[str, Path], exported: dict[str,
 
 # ---- what the FMU refuses -------------------------------------------------------------------------------
 
-@pytest.fixture
-def ctl(exported: dict[str, Path], tmp_path: Path):  # noqa: ANN201
-    s = Slave(exported["paper-exact"], "ctl", tmp_path)
-    s.fmu.instantiate()
-    s.fmu.setupExperiment(startTime=0.0)
-    s.fmu.enterInitializationMode()
-    s.fmu.exitInitializationMode()
-    yield s
-    s.fmu.terminate()
-    s.fmu.freeInstance()
-    shutil.rmtree(s.folder, ignore_errors=True)
+@pytest.fixture(scope="module")
+def paper_fmus(exported: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[int, Path]:
+    """paper-exact's controller, FMI 2.0 and FMI 3.0."""
+    spec, changes = CASES["paper-exact"]
+    out = tmp_path_factory.mktemp("fmi3") / "c.fmu"
+    fmi3 = export_controller(load_scenario(spec, changes), out, [host()], version=3)
+    return {2: exported["paper-exact"], 3: fmi3}
 
 
 def status_of(call: Any) -> int:
@@ -294,14 +323,34 @@ def status_of(call: Any) -> int:
 
 
 def state_bytes(s: Slave) -> bytes:
-    state = s.fmu.getFMUstate()
-    try:
-        return bytes(s.fmu.serializeFMUstate(state))
-    finally:
-        s.fmu.freeFMUstate(state)
+    f: Any = s.fmu
+    if s.version == 2:
+        state = f.getFMUstate()
+        data, _ = f.serializeFMUstate(state), f.freeFMUstate(state)
+    else:
+        state = f.getFMUState()
+        data, _ = f.serializeFMUState(state), f.freeFMUState(state)
+    return bytes(data)
 
 
-def test_a_step_that_is_not_a_multiple_of_the_sample_time_is_refused(ctl: Slave) -> None:
+def opened(fmu: Path, tmp_path: Path, initialise: bool = True) -> Slave:
+    s = Slave(fmu, "ctl", tmp_path)
+    s.start()
+    if initialise:
+        s.fmu.exitInitializationMode()
+    return s
+
+
+def close(s: Slave) -> None:
+    s.fmu.terminate()
+    s.fmu.freeInstance()
+    shutil.rmtree(s.folder, ignore_errors=True)
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_a_step_that_is_not_a_multiple_of_the_sample_time_is_refused(paper_fmus: dict[int, Path], fmi: int,
+                                                                     tmp_path: Path) -> None:
+    ctl = opened(paper_fmus[fmi], tmp_path)
     ctl.set({"elevation": -0.01})
     before = state_bytes(ctl)
     for h in (0.0015, 0.0005, 1e-3 * (1 + 1e-6)):
@@ -309,63 +358,65 @@ def test_a_step_that_is_not_a_multiple_of_the_sample_time_is_refused(ctl: Slave)
         assert state_bytes(ctl) == before
     ctl.fmu.doStep(0.0, 0.003)  # three samples
     assert ctl.get(["time"]) == [0.003]
+    close(ctl)
 
 
-def test_set_values_are_checked_and_a_refused_call_takes_none(exported: dict[str, Path],
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_set_values_are_checked_and_a_refused_call_takes_none(paper_fmus: dict[int, Path], fmi: int,
                                                               tmp_path: Path) -> None:
-    s = Slave(exported["paper-exact"], "ctl", tmp_path)
-    s.fmu.instantiate()
-    s.fmu.setupExperiment(startTime=0.0)
+    s = opened(paper_fmus[fmi], tmp_path, initialise=False)
     before = state_bytes(s)
     for name, value in (("F.cmd_f.enc_eps", float("nan")), ("V_max", -1.0), ("sample_time", 0.0),
                         ("q_eps", float("inf")), ("x0.g_eps", 1e300), ("elevation", 1e5)):
-        assert status_of(lambda n=name, v=value: s.fmu.setReal([s.vr["u0"], s.vr[n]], [1.0, v])) == 2, name
+        assert status_of(lambda n=name, v=value: s.set({"u0": 1.0, n: v})) == 2, name
         assert state_bytes(s) == before, name
-    assert status_of(lambda: s.fmu.setInteger([s.vr["quantised"]], [2])) == 2
-    assert status_of(lambda: s.fmu.setReal([s.vr["V_f"]], [1.0])) == 3  # an output
-    s.fmu.enterInitializationMode()
+    assert status_of(lambda: s.set_integer("quantised", 2)) == 2
+    assert status_of(lambda: s.set({"V_f": 1.0})) == 3  # an output
     s.fmu.exitInitializationMode()
-    assert status_of(lambda: s.fmu.setReal([s.vr["V_max"]], [10.0])) == 3  # fixed after initialisation
-    s.fmu.terminate()
-    s.fmu.freeInstance()
+    assert status_of(lambda: s.set({"V_max": 10.0})) == 3  # fixed after initialisation
+    close(s)
 
 
-def test_state_save_restore_and_reset_repeat_bitwise(exported: dict[str, Path], tmp_path: Path) -> None:
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_state_save_restore_and_reset_repeat_bitwise(paper_fmus: dict[int, Path], fmi: int,
+                                                     tmp_path: Path) -> None:
     """Get, serialise and restore the FMU state mid-run: the rerun is bitwise the same; after
     reset the run is bitwise a fresh one."""
-    s = Slave(exported["paper-exact"], "ctl", tmp_path)
+    s = opened(paper_fmus[fmi], tmp_path)
+    f: Any = s.fmu
+    get, put, free = ((f.getFMUstate, f.setFMUstate, f.freeFMUstate) if fmi == 2 else
+                      (f.getFMUState, f.setFMUState, f.freeFMUState))
+    serialize, deserialize = ((f.serializeFMUstate, f.deSerializeFMUstate) if fmi == 2 else
+                              (f.serializeFMUState, f.deserializeFMUState))
 
     def run(k0: int, n: int) -> list[list[float]]:
         out = []
         for k in range(k0, k0 + n):
             s.set({"elevation": -1e-3 * np.sin(k / 50), "pitch": 2e-3 * np.cos(k / 30), "travel": 1e-4 * k})
-            s.fmu.doStep(k * 1e-3, 1e-3)
+            f.doStep(k * 1e-3, 1e-3)
             out.append(s.get(["V_f", "V_b", "w_d_hat", "w_d"]))
         return out
 
-    def start() -> None:
-        s.fmu.setupExperiment(startTime=0.0)
-        s.fmu.enterInitializationMode()
-        s.fmu.exitInitializationMode()
-
-    s.fmu.instantiate()
-    start()
     first = run(0, 300)
-    state = s.fmu.getFMUstate()
-    data = s.fmu.serializeFMUstate(state)
+    state = get()
+    data = serialize(state)
     after = run(300, 200)
-    s.fmu.setFMUstate(state)
+    put(state)
     assert run(300, 200) == after
-    restored = s.fmu.deSerializeFMUstate(data)
-    s.fmu.setFMUstate(restored)
+    restored = deserialize(data)
+    put(restored)
     assert run(300, 200) == after
-    s.fmu.freeFMUstate(state)
-    s.fmu.freeFMUstate(restored)
-    s.fmu.reset()
-    start()
+    free(state)
+    free(restored)
+    f.reset()
+    if fmi == 2:
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+    else:
+        f.enterInitializationMode(startTime=0.0)
+    f.exitInitializationMode()
     assert run(0, 300) == first
-    s.fmu.terminate()
-    s.fmu.freeInstance()
+    close(s)
 
 
 def heli3dof_command(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:

@@ -22,7 +22,15 @@ from heli3dof.fmu.platforms import PLATFORMS, exported_symbols, imported_librari
 
 from . import platform_tools
 from .platform_tools import Wine
-from .test_fmu_platforms import MACHINES, TOLERANCE, machine, qemu, toolchain, wine  # noqa: F401
+from .test_fmu_platforms import (  # noqa: F401 (wine: the session's Wine fixture)
+    MACHINES,
+    TOLERANCE,
+    machine,
+    qemu,
+    standard_functions,
+    toolchain,
+    wine,
+)
 
 DRIVER = Path(__file__).parent / "c" / "ctl_trajectory.c"
 FOLDERS = {"x86_64-linux": "binaries/linux64/Heli3DoFController.so",
@@ -43,6 +51,30 @@ def controller(tmp_path_factory: pytest.TempPathFactory) -> Path:
     scenario = load_scenario("paper-exact", {"stop_time": 8.0})
     fmu = export_controller(scenario, out / "controller.fmu", platforms)
     return Path(extract(str(fmu), str(out / "extracted")))
+
+
+#: The FMI 3.0 FMU's binaries: every function of the standard's header (Model Exchange and Scheduled
+#: Execution ones refuse), as the plant's.
+FOLDERS3 = {"x86_64-linux": "binaries/x86_64-linux/Heli3DoFController.so",
+            "x86_64-windows": "binaries/x86_64-windows/Heli3DoFController.dll",
+            "aarch64-linux": "binaries/aarch64-linux/Heli3DoFController.so"}
+
+
+@pytest.fixture(scope="module")
+def controller3(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    platforms = [toolchain(name) for name in FOLDERS3]
+    out = tmp_path_factory.mktemp("ctl3-platforms")
+    scenario = load_scenario("paper-exact", {"stop_time": 8.0})
+    fmu = export_controller(scenario, out / "controller.fmu", platforms, version=3)
+    return Path(extract(str(fmu), str(out / "extracted")))
+
+
+@pytest.mark.parametrize("platform", list(FOLDERS3))
+def test_fmi3_binary_is_for_its_platform_and_exports_the_standard(controller3: Path, platform: str) -> None:
+    library = controller3 / FOLDERS3[platform]
+    assert machine(library) == MACHINES[platform]
+    exported = set(exported_symbols(library, PLATFORMS[platform]))
+    assert exported == standard_functions(3), f"stray {exported - standard_functions(3)}"
 
 
 def cs_functions() -> set[str]:

@@ -26,7 +26,9 @@ endif()
 foreach(version ${CTL_VERSIONS})
   set(target ctl_fmi${version})
   add_library(${target} SHARED ctl.c ctl_fmi${version}.c)
-  target_include_directories(${target} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${CTL_GENERATED})
+  # the parent folder: fmi3_unused.h, shared with the plant's FMI 3 layer
+  target_include_directories(${target} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/..
+                             ${CTL_GENERATED})
   target_include_directories(${target} SYSTEM PRIVATE ${FMI_HEADERS})
   # no a * b + c contraction: the map is summed as numpy (and the orchestrator's kernel) sums it
   target_compile_options(${target} PRIVATE -Wall -Wextra -Werror -Wpedantic -Wshadow -Wstrict-prototypes

@@ -115,11 +115,12 @@ def _table(loop: object) -> tuple[np.ndarray, np.ndarray]:
 
 
 def export_controller(scenario: Scenario, out: Path, platforms: Sequence[Platform] | None = None,
-                      sanitize: bool = False) -> Path:
-    """The scenario's controller FMU as `out` (.fmu), binaries for `platforms` (default: the host)."""
+                      sanitize: bool = False, version: int = 2) -> Path:
+    """The scenario's controller FMU (FMI `version`) as `out` (.fmu), binaries for `platforms`
+    (default: the host)."""
     image = controller_image(scenario)
     work = BUILD / "controller" / scenario.name
-    return build_controller_fmu(image, out, platforms, sanitize=sanitize, work=work)
+    return build_controller_fmu(image, out, platforms, sanitize=sanitize, work=work, version=version)
 
 
 # ---- the closed loop as an SSP -------------------------------------------------------------------
@@ -244,19 +245,24 @@ def add_export_controller_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument("scenario", help="scenario file (.toml) or the name of a shipped scenario")
     parser.add_argument("--out", default=None, metavar="DIR",
-                        help=f"folder of the FMU (default: {BUILD.name}/controller); the file is "
-                             f"<scenario name>-controller.fmu")
+                        help=f"folder of the FMUs (default: {BUILD.name}/controller): <scenario "
+                             "name>-controller.fmu (FMI 2.0) and <scenario name>-controller-fmi3.fmu "
+                             "(FMI 3.0)")
     parser.add_argument("--platforms", nargs="+", metavar="PLATFORM",
                         help="as for build-fmu (default: every platform whose toolchain is present)")
     add_set_argument(parser, "scenario")
 
 
 def export_controller_main(args: argparse.Namespace) -> int:
-    """`heli3dof export-controller`."""
+    """`heli3dof export-controller`: the FMI 2.0 and the FMI 3.0 FMU."""
     scenario = _scenario(args)
     folder = Path(args.out) if args.out else BUILD / "controller"
-    path = export_controller(scenario, folder / f"{scenario.name}-controller.fmu", _platforms(args))
-    print(path)
+    platforms = _platforms(args)
+    image = controller_image(scenario)
+    work = BUILD / "controller" / scenario.name
+    for version, suffix in ((2, ""), (3, "-fmi3")):
+        out = folder / f"{scenario.name}-controller{suffix}.fmu"
+        print(build_controller_fmu(image, out, platforms, work=work, version=version))
     return 0
 
 

@@ -35,6 +35,9 @@ MODEL_IDENTIFIER = "Heli3DoF"
 FMI2_NAME = "Heli3DoF.fmu"
 FMI3_NAME = "Heli3DoF-fmi3.fmu"
 SOURCES = ("model.h", "model.c", "plant.h", "plant.c")
+#: The FMI layer of each version (fmi3_unused.h: the FMI 3 functions of what the FMUs do not have,
+#: shared with the controller FMU's layer).
+LAYER_SOURCES = {2: ("fmi2.c",), 3: ("fmi3.c", "fmi3_unused.h")}
 DESCRIPTION = ("3DoF tandem-rotor helicopter (elevation, pitch, travel) driven by two motor voltages, "
                "with wind and disturbance torque inputs; nonlinear or linear (paper Eq. 4) model")
 DEFAULT_EXPERIMENT = {"startTime": "0", "stopTime": "10", "stepSize": "0.001"}
@@ -452,7 +455,7 @@ def package(fmu: Path, version: int, binaries: dict[Platform, Path], model: Mode
         z.writestr("modelDescription.xml", description)
         for platform, binary in binaries.items():
             z.write(binary, f"binaries/{platform.folder(version)}/{platform.library(MODEL_IDENTIFIER)}")
-        for name in SOURCES + (f"fmi{version}.c",):
+        for name in SOURCES + LAYER_SOURCES[version]:
             z.write(FMU_SRC / name, f"sources/{name}")
         z.write(generated / "variables.h", "sources/variables.h")
         if version == 3:

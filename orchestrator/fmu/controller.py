@@ -1,6 +1,6 @@
 """The controller FMU: a scenario's controller side (encoders, the compiled affine map of observer,
 servo and compensation, conditional integration, amplifier limit, motor cut) and its exogenous
-signals as one FMI 2.0 Co-Simulation FMU, built from `fmu_src/controller/` (C99, the same
+signals as one Co-Simulation FMU (FMI 2.0 or 3.0), built from `fmu_src/controller/` (C99, the same
 conventions as the plant: sources inside, the platforms of `build-fmu`).
 
 This module knows FMUs, not scenarios: it takes a `ControllerImage` (every number and name the FMU
@@ -270,6 +270,45 @@ def render_fmi2(image: ControllerImage, token: str) -> str:
     return _to_xml(root)
 
 
+def render_fmi3(image: ControllerImage, token: str) -> str:
+    """The FMI 3.0 modelDescription.xml (Co-Simulation)."""
+    vs = variables(image)
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "3.0", "modelName": MODEL_IDENTIFIER, "instantiationToken": token,
+        "description": f"The controller side of heli3dof scenario {image.scenario}: {image.description}",
+        "generationTool": f"heli3dof {__version__}", "version": __version__,
+        "variableNamingConvention": "flat"})
+    ET.SubElement(root, "CoSimulation", {
+        "modelIdentifier": MODEL_IDENTIFIER, "canHandleVariableCommunicationStepSize": "true",
+        "canGetAndSetFMUState": "true", "canSerializeFMUState": "true", "hasEventMode": "false",
+        "providesIntermediateUpdate": "false", "mightReturnEarlyFromDoStep": "false"})
+    _units(root, vs)
+    _log_categories(root)
+    ET.SubElement(root, "DefaultExperiment", {"startTime": "0", "stopTime": repr(float(image.stop_time)),
+                                              "stepSize": repr(float(image.sample_time))})
+    model = ET.SubElement(root, "ModelVariables")
+    for v in vs:
+        ET.SubElement(model, "Int32" if v.integer else "Float64", {**_attributes(v), **_typed(v)})
+    structure = ET.SubElement(root, "ModelStructure")
+    for v in vs:
+        if v.causality == "output":
+            ET.SubElement(structure, "Output", valueReference=str(v.vr), dependencies="")
+    for v in vs:
+        if v.causality == "output":
+            ET.SubElement(structure, "InitialUnknown", valueReference=str(v.vr))
+    return _to_xml(root)
+
+
+def render_build_description() -> str:
+    """`sources/buildDescription.xml` of the FMI 3 FMU."""
+    root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
+    config = ET.SubElement(root, "BuildConfiguration", modelIdentifier=MODEL_IDENTIFIER)
+    files = ET.SubElement(config, "SourceFileSet", language="C99", compilerOptions="-ffp-contract=off")
+    for name in ("ctl.c", "ctl_fmi3.c"):
+        ET.SubElement(files, "SourceFile", name=name)
+    return _to_xml(root)
+
+
 def render_table(image: ControllerImage) -> str:
     """`resources/signals.csv`: `time` and the exogenous columns, shortest round-trip decimals."""
     lines = [",".join(("time", *image.exo))]
@@ -278,7 +317,7 @@ def render_table(image: ControllerImage) -> str:
     return "\n".join(lines) + "\n"
 
 
-def render_documentation(image: ControllerImage, platforms: Sequence[Platform]) -> str:
+def render_documentation(image: ControllerImage, platforms: Sequence[Platform], version: int = 2) -> str:
     """`documentation/index.html`: what the FMU does per sample and its variables."""
     rows = []
     for v in variables(image):
@@ -287,7 +326,7 @@ def render_documentation(image: ControllerImage, platforms: Sequence[Platform]) 
         start = "" if v.start is None else (str(int(v.start)) if v.integer else repr(float(v.start)))
         rows.append("<tr>" + "".join(f"<td>{html.escape(str(x))}</td>" for x in
                                      (v.name, v.vr, v.causality, v.unit, start, v.description)) + "</tr>")
-    binaries = "".join(f"<li><code>binaries/{p.folder(2)}/{p.library(MODEL_IDENTIFIER)}</code></li>"
+    binaries = "".join(f"<li><code>binaries/{p.folder(version)}/{p.library(MODEL_IDENTIFIER)}</code></li>"
                        for p in platforms)
     return f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>{MODEL_IDENTIFIER}: {html.escape(image.scenario)}</title></head>
@@ -314,9 +353,9 @@ F holds {len(image.rows)} rows ({", ".join(image.rows)}) of {len(image.columns)}
 {chr(10).join(rows)}
 </table>
 <h2>Binaries</h2><ul>{binaries}</ul>
-<p>Rebuild from <code>sources/</code> (FMI 2 headers in $FMI_HEADERS):
-<code>cc -std=c99 -O2 -ffp-contract=off -shared -fPIC -I sources -I "$FMI_HEADERS" sources/ctl.c
-sources/ctl_fmi2.c -lm -o {MODEL_IDENTIFIER}.so</code></p>
+<p>Rebuild from <code>sources/</code> (the FMI {version} headers in $FMI_HEADERS):
+<code>cc -std=c99 -O2 -ffp-contract=off -shared -fPIC -fvisibility=hidden -I sources -I "$FMI_HEADERS"
+sources/ctl.c sources/ctl_fmi{version}.c -lm -o {MODEL_IDENTIFIER}.so</code></p>
 </body></html>
 """
 
@@ -330,9 +369,9 @@ def token_of(image: ControllerImage) -> str:
 
 
 def build_controller_fmu(image: ControllerImage, out: Path, platforms: Sequence[Platform] | None = None,
-                         sanitize: bool = False, work: Path | None = None) -> Path:
-    """Generate, compile for `platforms` (default: the host) and package the FMI 2.0 controller
-    FMU as `out` (a .fmu path); `work`: the build folder (default: beside `out`)."""
+                         sanitize: bool = False, work: Path | None = None, version: int = 2) -> Path:
+    """Generate, compile for `platforms` (default: the host) and package the FMI `version` (2 or
+    3) controller FMU as `out` (a .fmu path); `work`: the build folder (default: beside `out`)."""
     check_image(image)
     platforms = list(platforms) if platforms else [host()]
     out = Path(out)
@@ -343,23 +382,27 @@ def build_controller_fmu(image: ControllerImage, out: Path, platforms: Sequence[
     (generated / "ctl_data.h").write_text(render_header(image, token))
     binaries: dict[Platform, Path] = {}
     for p in platforms:
-        folder = work / (("cmake" if p.native else f"cmake-{p.name}") + ("-asan" if sanitize else ""))
+        folder = work / (("cmake" if p.native else f"cmake-{p.name}") + ("-asan" if sanitize else "")
+                         + f"-fmi{version}")
         options = {"FMI_HEADERS": str(fmi_headers()), "CTL_GENERATED": str(generated),
-                   "HELI_SANITIZE": "ON" if sanitize else "OFF", "CTL_VERSIONS": "2", **p.cmake()}
+                   "HELI_SANITIZE": "ON" if sanitize else "OFF", "CTL_VERSIONS": str(version), **p.cmake()}
         cmake_build(SOURCE, folder, options)
-        binaries[p] = folder / "fmi2" / p.library(MODEL_IDENTIFIER)
+        binaries[p] = folder / f"fmi{version}" / p.library(MODEL_IDENTIFIER)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".tmp")
     try:
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-            z.writestr("modelDescription.xml", render_fmi2(image, token))
+            z.writestr("modelDescription.xml", (render_fmi2 if version == 2 else render_fmi3)(image, token))
             for p, binary in binaries.items():
-                z.write(binary, f"binaries/{p.folder(2)}/{p.library(MODEL_IDENTIFIER)}")
-            for name in (*SOURCES, "ctl_fmi2.c"):
+                z.write(binary, f"binaries/{p.folder(version)}/{p.library(MODEL_IDENTIFIER)}")
+            for name in (*SOURCES, f"ctl_fmi{version}.c"):
                 z.write(SOURCE / name, f"sources/{name}")
             z.write(generated / "ctl_data.h", "sources/ctl_data.h")
+            if version == 3:
+                z.write(FMU_SRC / "fmi3_unused.h", "sources/fmi3_unused.h")
+                z.writestr("sources/buildDescription.xml", render_build_description())
             z.writestr("resources/signals.csv", render_table(image))
-            z.writestr("documentation/index.html", render_documentation(image, platforms))
+            z.writestr("documentation/index.html", render_documentation(image, platforms, version))
         os.replace(tmp, out)
     except OSError as exc:
         raise FMUError(f"cannot write {out}: {exc}") from None
