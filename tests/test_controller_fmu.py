@@ -36,6 +36,7 @@ from heli3dof.config.scenario_schema import load_scenario
 from heli3dof.experiment.build import build_loop
 from heli3dof.experiment.export import export_closed_loop, export_controller
 from heli3dof.fmu.platforms import host
+from heli3dof.model.params import load_parameter_set
 from heli3dof.sim.compiled import compile_loop
 from heli3dof.sim.plant import resolve_fmu
 
@@ -226,7 +227,7 @@ def test_every_connection_joins_two_elements(ssps: dict[str, Path]) -> None:
     assert all("startElement=" in c and "endElement=" in c for c in connections)
     assert 'stopTime="8.0"' in ssd and 'baseStepSize="0.001"' in ssd
     assert {"resources/Heli3DoF.fmu", "resources/Heli3DoFController.fmu", "resources/plant.ssv",
-            "resources/fmpy-parameters.ssv"} <= names
+            "resources/fmpy-parameters.ssv", "resources/design.ssv"} <= names
     system = read_ssd(str(ssps["paper-exact"])).system
     assert sorted(e.name for e in system.elements) == ["controller", "plant"]
 
@@ -266,8 +267,12 @@ def test_libcosim_runs_the_ssp_as_it_is(case: str, ssps: dict[str, Path],
         print(f"\n{case}: libcosim vs heli3dof run (delay 1): max |difference| {difference:.3g} rad")
     assert difference <= 1e-9
     if case == "mismatch":
+        from heli3dof.output.ssp import read_ssv
+
         matched = reference("paper-exact", {"stop_time": 8.0})[:, :3]
         assert np.abs(cosim - matched).max() > 1e-3
+        plant, design = (read_ssv(ssps[case], f"resources/{n}.ssv") for n in ("plant", "design"))
+        assert (plant["K_t"], plant["M_w"], design["K_t"]) == (0.1, 1.9, load_parameter_set("nominal")["K_t"])
     log = capfd.readouterr()
     complaints = [line for line in (log.out + log.err).splitlines()
                   if re.search(r"\[(error|fatal)\]", line) and FMIL_FALSE_POSITIVE not in line]

@@ -135,13 +135,13 @@ def _plant_names(scenario: Scenario) -> dict[str, str]:
 def closed_loop_ssd(scenario: Scenario, plant_resource: str, controller_resource: str, ssv_resource: str,
                     generated: str) -> str:
     """The SSD: plant and controller, connected element to element, the plant bound to its set."""
-    from ..output.ssp import NS_SSC, NS_SSD, UNITS, _connector, _parameters, _units_xml
+    from ..output.ssp import NS_SSC, NS_SSD, UNITS, connector_xml, plant_parameters, units_xml
     from ..sim.loop import PLANT_INPUTS
 
     names = _plant_names(scenario)
     units = {"V_f": "V", "V_b": "V", "w_d": "N.m", "w_p": "N.m", "w_t": "N.m", "elevation": "rad",
              "pitch": "rad", "travel": "rad"}
-    params = _parameters()
+    params = plant_parameters()
     i2, i3, i4, i5, i6 = "  ", "    ", "      ", "        ", "          "
     ts = scenario.controller.sample_time
     title = f"heli3dof scenario {scenario.name}, closed loop: plant and controller"
@@ -154,17 +154,17 @@ def closed_loop_ssd(scenario: Scenario, plant_resource: str, controller_resource
              f"{i3}<ssd:Elements>",
              f'{i4}<ssd:Component name="plant" type="application/x-fmu-sharedlibrary" '
              f'source={quoteattr(plant_resource)} implementation="CoSimulation">', f"{i5}<ssd:Connectors>"]
-    lines += [_connector(names[n], "input", units[n], indent=i6) for n in PLANT_INPUTS]
-    lines += [_connector(names[n], "output", units[n], indent=i6) for n in ANGLES]
-    lines += [_connector(n, "parameter", u, integer=(k == "Integer"), indent=i6) for n, k, u, _ in params]
+    lines += [connector_xml(names[n], "input", units[n], indent=i6) for n in PLANT_INPUTS]
+    lines += [connector_xml(names[n], "output", units[n], indent=i6) for n in ANGLES]
+    lines += [connector_xml(n, "parameter", u, integer=(k == "Integer"), indent=i6) for n, k, u, _ in params]
     lines += [f"{i5}</ssd:Connectors>", f"{i5}<ssd:ParameterBindings>",
               f'{i6}<ssd:ParameterBinding type="application/x-ssp-parameter-set" '
               f"source={quoteattr(ssv_resource)}/>", f"{i5}</ssd:ParameterBindings>", f"{i4}</ssd:Component>",
               f'{i4}<ssd:Component name="controller" type="application/x-fmu-sharedlibrary" '
               f'source={quoteattr(controller_resource)} implementation="CoSimulation">',
               f"{i5}<ssd:Connectors>"]
-    lines += [_connector(n, "input", units[n], indent=i6) for n in ANGLES]
-    lines += [_connector(n, "output", units[n], indent=i6) for n in PLANT_INPUTS]
+    lines += [connector_xml(n, "input", units[n], indent=i6) for n in ANGLES]
+    lines += [connector_xml(n, "output", units[n], indent=i6) for n in PLANT_INPUTS]
     lines += [f"{i5}</ssd:Connectors>", f"{i4}</ssd:Component>", f"{i3}</ssd:Elements>",
               f"{i3}<ssd:Connections>"]
     lines += [f'{i4}<ssd:Connection startElement="plant" startConnector="{names[n]}" endElement="controller" '
@@ -172,7 +172,7 @@ def closed_loop_ssd(scenario: Scenario, plant_resource: str, controller_resource
     lines += [f'{i4}<ssd:Connection startElement="controller" startConnector="{n}" endElement="plant" '
               f'endConnector="{names[n]}"/>' for n in PLANT_INPUTS]
     used = [*units.values(), *(u for _, k, u, _ in params if k == "Real" and u in UNITS)]
-    lines += [f"{i3}</ssd:Connections>", f"{i2}</ssd:System>", f"{i2}<ssd:Units>", *_units_xml(used, i3),
+    lines += [f"{i3}</ssd:Connections>", f"{i2}</ssd:System>", f"{i2}<ssd:Units>", *units_xml(used, i3),
               f"{i2}</ssd:Units>",
               f'{i2}<ssd:DefaultExperiment startTime="0.0" stopTime="{float(scenario.stop_time)!r}">',
               f"{i3}<ssd:Annotations>", f'{i4}<ssc:Annotation type="com.opensimulationplatform">',
@@ -195,12 +195,12 @@ def export_closed_loop(scenario: Scenario, out: Path, platforms: Sequence[Platfo
     """The closed-loop SSP of a scenario: the plant FMU (FMI 2.0), the controller FMU, the plant's
     parameter set bound to it (and prefixed for fmpy), sample and stop time."""
     from ..atomic import atomic_file
-    from ..output.ssp import _check_fmu, ssv_text
+    from ..output.ssp import check_plant_fmu, ssv_text
     from ..sim.plant import resolve_fmu
 
     base = scenario.file.parent if scenario.file else None
     plant = resolve_fmu(scenario.plant.fmu, base)
-    if _check_fmu(plant) != "2.0":
+    if check_plant_fmu(plant) != "2.0":
         raise ConfigError(_where(scenario), "plant.fmu", scenario.plant.fmu,
                           "an FMI 2.0 plant FMU for the closed-loop SSP ('builtin'): fmpy's simulate_ssp and "
                           "libcosim step FMI 2.0 components")
@@ -215,6 +215,8 @@ def export_closed_loop(scenario: Scenario, out: Path, platforms: Sequence[Platfo
             zf.writestr("SystemStructure.ssd", closed_loop_ssd(scenario, plant_resource, controller_resource,
                                                                 f"resources/{set_name}.ssv", generated))
             zf.writestr(f"resources/{set_name}.ssv", ssv_text(scenario.plant.parameters, generated))
+            # the set the controller was designed for (its F holds the design; for reference)
+            zf.writestr("resources/design.ssv", ssv_text(scenario.controller.design_parameters, generated))
             zf.writestr("resources/fmpy-parameters.ssv", fmpy_parameters_ssv(scenario, generated))
             zf.write(plant, plant_resource)
             zf.write(controller, controller_resource)

@@ -194,7 +194,7 @@ def _unit_definitions(root: ET.Element, model: Model) -> None:
         ET.SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
 
 
-def _log_categories(root: ET.Element) -> None:
+def log_categories(root: ET.Element) -> None:
     categories = ET.SubElement(root, "LogCategories")
     for name, text in [("logEvents", "Debug messages (when logging is on)"),
                        ("logStatusWarning", "Warnings"),
@@ -245,7 +245,7 @@ def render_fmi2(model: Model) -> str:
         for name in [s for s in SOURCES if s.endswith(".c")] + ["fmi2.c"]:
             ET.SubElement(files, "File", name=name)
     _unit_definitions(root, model)
-    _log_categories(root)
+    log_categories(root)
     ET.SubElement(root, "DefaultExperiment", DEFAULT_EXPERIMENT)
     variables = ET.SubElement(root, "ModelVariables")
     for v in model.variables:
@@ -270,7 +270,7 @@ def render_fmi2(model: Model) -> str:
     initial = ET.SubElement(structure, "InitialUnknowns")
     for v in _initial_unknowns(model):
         ET.SubElement(initial, "Unknown", index=str(index[v.name]))
-    return _to_xml(root)
+    return to_xml(root)
 
 
 def _initial_unknowns(model: Model) -> list[Variable]:
@@ -299,7 +299,7 @@ def render_fmi3(model: Model) -> str:
                                          "mightReturnEarlyFromDoStep": "true",
                                          **capabilities})
     _unit_definitions(root, model)
-    _log_categories(root)
+    log_categories(root)
     ET.SubElement(root, "DefaultExperiment", DEFAULT_EXPERIMENT)
     variables = ET.SubElement(root, "ModelVariables")
     for v in model.variables:
@@ -323,7 +323,7 @@ def render_fmi3(model: Model) -> str:
         ET.SubElement(structure, "InitialUnknown", valueReference=str(v.vr))
     for v in model.event_indicators:
         ET.SubElement(structure, "EventIndicator", valueReference=str(v.vr))
-    return _to_xml(root)
+    return to_xml(root)
 
 
 def render_build_description() -> str:
@@ -333,10 +333,10 @@ def render_build_description() -> str:
     files = ET.SubElement(config, "SourceFileSet", language="C99")
     for name in [s for s in SOURCES if s.endswith(".c")] + ["fmi3.c"]:
         ET.SubElement(files, "SourceFile", name=name)
-    return _to_xml(root)
+    return to_xml(root)
 
 
-def _to_xml(root: ET.Element) -> str:
+def to_xml(root: ET.Element) -> str:
     ET.indent(root, space="  ")
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 

@@ -28,7 +28,7 @@ import numpy as np
 from ..errors import FMUError
 from ..paths import FMU_SRC
 from ..version import __version__
-from .build import _log_categories, _to_xml, cmake_build, fmi_headers
+from .build import cmake_build, fmi_headers, log_categories, to_xml
 from .platforms import Platform, host
 
 MODEL_IDENTIFIER = "Heli3DoFController"
@@ -253,7 +253,7 @@ def render_fmi2(image: ControllerImage, token: str) -> str:
     for name in ("ctl.c", "ctl_fmi2.c"):
         ET.SubElement(files, "File", name=name)
     _units(root, vs)
-    _log_categories(root)
+    log_categories(root)
     ET.SubElement(root, "DefaultExperiment", {"startTime": "0", "stopTime": repr(float(image.stop_time)),
                                               "stepSize": repr(float(image.sample_time))})
     model = ET.SubElement(root, "ModelVariables")
@@ -267,7 +267,7 @@ def render_fmi2(image: ControllerImage, token: str) -> str:
         if v.causality == "output":  # sampled at the start of a step: no input acts on them at once
             ET.SubElement(outputs, "Unknown", index=str(i + 1), dependencies="")
             ET.SubElement(initial, "Unknown", index=str(i + 1))
-    return _to_xml(root)
+    return to_xml(root)
 
 
 def render_fmi3(image: ControllerImage, token: str) -> str:
@@ -283,7 +283,7 @@ def render_fmi3(image: ControllerImage, token: str) -> str:
         "canGetAndSetFMUState": "true", "canSerializeFMUState": "true", "hasEventMode": "false",
         "providesIntermediateUpdate": "false", "mightReturnEarlyFromDoStep": "false"})
     _units(root, vs)
-    _log_categories(root)
+    log_categories(root)
     ET.SubElement(root, "DefaultExperiment", {"startTime": "0", "stopTime": repr(float(image.stop_time)),
                                               "stepSize": repr(float(image.sample_time))})
     model = ET.SubElement(root, "ModelVariables")
@@ -296,7 +296,7 @@ def render_fmi3(image: ControllerImage, token: str) -> str:
     for v in vs:
         if v.causality == "output":
             ET.SubElement(structure, "InitialUnknown", valueReference=str(v.vr))
-    return _to_xml(root)
+    return to_xml(root)
 
 
 def render_build_description() -> str:
@@ -306,7 +306,7 @@ def render_build_description() -> str:
     files = ET.SubElement(config, "SourceFileSet", language="C99", compilerOptions="-ffp-contract=off")
     for name in ("ctl.c", "ctl_fmi3.c"):
         ET.SubElement(files, "SourceFile", name=name)
-    return _to_xml(root)
+    return to_xml(root)
 
 
 def render_table(image: ControllerImage) -> str:

@@ -47,13 +47,13 @@ UNITS: dict[str, dict[str, int]] = {
 }
 
 
-def _parameters() -> list[tuple[str, str, str | None, str]]:
+def plant_parameters() -> list[tuple[str, str, str | None, str]]:
     """(name, 'Real' | 'Integer', unit, description) of the plant's parameters, table order."""
     return [(v.name, "Integer" if v.type == "integer" else "Real", v.unit, v.description)
             for v in load_table() if v.causality == "parameter"]
 
 
-def _units_xml(units: Sequence[str], indent: str) -> list[str]:
+def units_xml(units: Sequence[str], indent: str) -> list[str]:
     lines = [f"{indent}<ssc:Unit name={quoteattr(u)}><ssc:BaseUnit "
              + " ".join(f'{k}="{e}"' for k, e in UNITS[u].items()) + "/></ssc:Unit>"
              for u in sorted(set(units)) if u in UNITS]
@@ -67,7 +67,7 @@ def _number(value: float) -> str:
 def ssv_text(pset: ParameterSet, generated: str | None = None) -> str:
     """The .ssv XML of a parameter set (every plant parameter)."""
     generated = generated or _dt.datetime.now().astimezone().isoformat(timespec="seconds")
-    params = _parameters()
+    params = plant_parameters()
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
              f'<ssv:ParameterSet xmlns:ssv="{NS_SSV}" xmlns:ssc="{NS_SSC}" version="1.0" '
              f'name={quoteattr(pset.name)} description={quoteattr(pset.description)} '
@@ -83,7 +83,7 @@ def ssv_text(pset: ParameterSet, generated: str | None = None) -> str:
         lines.append(f'    <ssv:Parameter name="{name}">{typed}</ssv:Parameter>')
     lines.append("  </ssv:Parameters>")
     units = [u for _, kind, u, _ in params if kind == "Real" and u in UNITS]
-    lines += ["  <ssv:Units>", *_units_xml([u for u in units if u], "    "), "  </ssv:Units>"]
+    lines += ["  <ssv:Units>", *units_xml([u for u in units if u], "    "), "  </ssv:Units>"]
     source = str(pset.source) if pset.source is not None else ""
     lines += ["  <ssv:Annotations>", f"    <ssc:Annotation type={quoteattr(ANNOTATION)}>",
               f"      <source>{escape(source)}</source>", "    </ssc:Annotation>", "  </ssv:Annotations>",
@@ -126,7 +126,7 @@ def read_ssv(path: str | Path, resource: str | None = None) -> ParameterSet:
         first = str(exc).strip().splitlines()
         raise ConfigError(where, "file", "(invalid)", "an SSP 1.0 parameter file (.ssv) valid against the "
                           f"schema ({first[-1] if first else exc})") from None
-    kinds = {name: kind for name, kind, _, _ in _parameters()}
+    kinds = {name: kind for name, kind, _, _ in plant_parameters()}
     values: dict[str, float] = dict(parameter_defaults())
     for p in ps.parameters:
         if p.name not in kinds:
@@ -154,7 +154,7 @@ def _description(path: Path, resource: str | None) -> str:
 
 # --- the .ssp package -----------------------------------------------------------------------
 
-def _connector(name: str, kind: str, unit: str | None, integer: bool = False, indent: str = "") -> str:
+def connector_xml(name: str, kind: str, unit: str | None, integer: bool = False, indent: str = "") -> str:
     if integer:
         typ = "<ssc:Integer/>"
     else:
@@ -165,7 +165,7 @@ def _connector(name: str, kind: str, unit: str | None, integer: bool = False, in
 def ssd_text(fmu_resource: str, ssv_resource: str, set_name: str, generated: str,
              description: str = "") -> str:
     """The SSD of the system: the plant component bound to one parameter file."""
-    params = _parameters()
+    params = plant_parameters()
     units = [*INPUT_UNITS.values(), *OUTPUT_UNITS.values(),
              *(u for _, k, u, _ in params if k == "Real" and u)]
     i2, i3, i4, i5 = "  ", "    ", "      ", "        "
@@ -176,15 +176,15 @@ def ssd_text(fmu_resource: str, ssv_resource: str, set_name: str, generated: str
              f'{i2}<ssd:System name="{SYSTEM}" '
              f'description={quoteattr("3DoF helicopter plant, parameter set " + set_name)}>',
              f"{i3}<ssd:Connectors>"]
-    lines += [_connector(n, "input", INPUT_UNITS[n], indent=i4) for n in PLANT_INPUTS]
-    lines += [_connector(n, "output", OUTPUT_UNITS[n], indent=i4) for n in PLANT_OUTPUTS]
+    lines += [connector_xml(n, "input", INPUT_UNITS[n], indent=i4) for n in PLANT_INPUTS]
+    lines += [connector_xml(n, "output", OUTPUT_UNITS[n], indent=i4) for n in PLANT_OUTPUTS]
     lines += [f"{i3}</ssd:Connectors>", f"{i3}<ssd:Elements>",
               f'{i4}<ssd:Component name="{COMPONENT}" type="application/x-fmu-sharedlibrary" '
               f'source={quoteattr(fmu_resource)} implementation="CoSimulation">',
               f"{i5}<ssd:Connectors>"]
-    lines += [_connector(n, "input", INPUT_UNITS[n], indent=i5 + i2) for n in PLANT_INPUTS]
-    lines += [_connector(n, "output", OUTPUT_UNITS[n], indent=i5 + i2) for n in PLANT_OUTPUTS]
-    lines += [_connector(n, "parameter", u, integer=(k == "Integer"), indent=i5 + i2)
+    lines += [connector_xml(n, "input", INPUT_UNITS[n], indent=i5 + i2) for n in PLANT_INPUTS]
+    lines += [connector_xml(n, "output", OUTPUT_UNITS[n], indent=i5 + i2) for n in PLANT_OUTPUTS]
+    lines += [connector_xml(n, "parameter", u, integer=(k == "Integer"), indent=i5 + i2)
               for n, k, u, _ in params]
     lines += [f"{i5}</ssd:Connectors>", f"{i5}<ssd:ParameterBindings>",
               f"{i5}{i2}<ssd:ParameterBinding type=\"application/x-ssp-parameter-set\" "
@@ -196,20 +196,20 @@ def ssd_text(fmu_resource: str, ssv_resource: str, set_name: str, generated: str
     lines += [f'{i4}<ssd:Connection startElement="{COMPONENT}" startConnector="{n}" endConnector="{n}"/>'
               for n in PLANT_OUTPUTS]
     lines += [f"{i3}</ssd:Connections>", f"{i2}</ssd:System>", f"{i2}<ssd:Units>",
-              *_units_xml(units, i3), f"{i2}</ssd:Units>",
+              *units_xml(units, i3), f"{i2}</ssd:Units>",
               f'{i2}<ssd:DefaultExperiment startTime="0.0" stopTime="10.0"/>',
               "</ssd:SystemStructureDescription>"]
     return "\n".join(lines) + "\n"
 
 
-def _check_fmu(fmu: Path) -> str:
+def check_plant_fmu(fmu: Path) -> str:
     try:
         md = read_model_description(str(fmu))
     except Exception as exc:  # fmpy raises plain exceptions for unreadable files
         raise FMUError(f"{fmu} is not a readable FMU: {exc}") from None
     variables = {v.name: v for v in md.modelVariables}
     missing = [n for n in (*PLANT_INPUTS, *PLANT_OUTPUTS) if n not in variables]
-    missing += [n for n, _, _, _ in _parameters()
+    missing += [n for n, _, _, _ in plant_parameters()
                 if n not in variables or variables[n].causality != "parameter"]
     if missing:
         raise FMUError(f"{fmu}: the FMU lacks plant variables the parameter sets and connectors name: "
@@ -230,7 +230,7 @@ def export_ssp(out: str | Path, sets: Sequence[ParameterSet], fmu: str | Path) -
     if not sets:
         raise ConfigError(None, "sets", [], "at least one parameter set")
     fmu = Path(fmu)
-    _check_fmu(fmu)
+    check_plant_fmu(fmu)
     names = [_SAFE.sub("_", s.name) for s in sets]
     if len(set(names)) != len(names):
         raise ConfigError(None, "sets", [s.name for s in sets], "parameter sets with distinct names")
