@@ -3,8 +3,8 @@ sequences with values from the whole double range, calls in any mode, steps of a
 snapshots and pointers it never handed out; 0 crashes, 0 hangs, 0 deviations (the driver checks
 statuses, messages, an unchanged instance after a refusal, finite values with OK, time that moves
 to exactly t + h, no frozen state, voltages within V_max). Two exports (the LQ servo with
-observer, a user's state space: other sizes of the generated header), natively and against the
-ASan/UBSan build. A larger run by hand:
+observer, a user's state space: other sizes of the generated header), FMI 2.0 and 3.0, natively
+and against the ASan/UBSan build. A larger run by hand:
 
     HELI_FUZZ_SEED=4242 HELI_CTL_FUZZ_CASES=100000 .venv/bin/pytest tests/test_controller_fuzz.py -s
 """
@@ -37,27 +37,35 @@ SCENARIOS = {"lq-servo": "paper-exact", "state-space": str(ROOT / "scenarios" / 
 
 
 class ControllerTarget:
-    """An exported controller FMU, extracted: its library, token, resources and sources."""
+    """An exported controller FMU, extracted: its version, library, token, resources and sources."""
 
     def __init__(self, fmu: Path, folder: Path) -> None:
         self.directory = Path(extract(str(fmu), str(folder)))
         md = read_model_description(str(self.directory))
+        self.version = int(md.fmiVersion[0])
         self.token = md.guid
-        self.library = self.directory / "binaries" / "linux64" / f"{MODEL_IDENTIFIER}.so"
+        platform = "linux64" if self.version == 2 else "x86_64-linux"
+        self.library = self.directory / "binaries" / platform / f"{MODEL_IDENTIFIER}.so"
         self.sources = self.directory / "sources"
         self.resources = (self.directory / "resources").as_uri()
 
     def command(self, driver: Path, first: int, count: int) -> list[str]:
-        return [str(driver), str(self.library), self.token, self.resources, "random", str(SEED), str(first),
-                str(count)]
+        return [str(driver), f"fmi{self.version}", str(self.library), self.token, self.resources, "random",
+                str(SEED), str(first), str(count)]
 
 
-@pytest.fixture(scope="module", params=list(SCENARIOS))
-def target(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> ControllerTarget:
-    out = tmp_path_factory.mktemp(f"ctl-{request.param}")
-    image = controller_image(load_scenario(SCENARIOS[request.param], {"stop_time": 8.0}))
-    fmu = build_controller_fmu(image, out / "controller.fmu", [host()], work=out / "build")
+def exported(scenario: str, version: int, out: Path, sanitize: bool = False) -> ControllerTarget:
+    image = controller_image(load_scenario(scenario, {"stop_time": 8.0}))
+    fmu = build_controller_fmu(image, out / "controller.fmu", [host()], sanitize=sanitize, work=out / "build",
+                               version=version)
     return ControllerTarget(fmu, out / "extracted")
+
+
+@pytest.fixture(scope="module", params=[(kind, v) for kind in SCENARIOS for v in (2, 3)],
+                ids=[f"{kind}-fmi{v}" for kind in SCENARIOS for v in (2, 3)])
+def target(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> ControllerTarget:
+    kind, version = request.param
+    return exported(SCENARIOS[kind], version, tmp_path_factory.mktemp(f"ctl-{kind}-fmi{version}"))
 
 
 def batches(driver: Path, target: ControllerTarget, cases: int,
@@ -90,17 +98,16 @@ def test_random_call_sequences(target: ControllerTarget, tmp_path: Path) -> None
     driver = compile_driver(tmp_path, target.sources, sanitize=False, source=C_DIR / "ctl_fuzz.c")
     problems, (calls, ok, steps, refused) = batches(driver, target, CASES)
     assert not problems, "\n".join(problems[:5])
-    print(f"\n{target.directory.parent.name}: {CASES} cases (seed {SEED}): {calls} calls, {ok} OK ({steps} "
-          f"OK steps), {refused} refused")
+    print(f"\n{target.directory.parent.name}: {CASES} cases (seed {SEED}): {calls} calls, {ok} OK "
+          f"({steps} OK steps), {refused} refused")
     assert calls >= 20 * CASES and steps >= CASES, "the cases did not get far: the fuzzer tests little"
 
 
-def test_random_call_sequences_under_address_sanitizer(tmp_path: Path) -> None:
+@pytest.mark.parametrize("version", [2, 3], ids=["fmi2", "fmi3"])
+def test_random_call_sequences_under_address_sanitizer(version: int, tmp_path: Path) -> None:
     """The ASan/UBSan build of the controller FMU under the same driver (fewer cases): no memory
     error, no undefined behaviour, no leak."""
-    image = controller_image(load_scenario("paper-exact", {"stop_time": 8.0}))
-    fmu = build_controller_fmu(image, tmp_path / "asan.fmu", [host()], sanitize=True, work=tmp_path / "build")
-    target = ControllerTarget(fmu, tmp_path / "extracted")
+    target = exported("paper-exact", version, tmp_path, sanitize=True)
     driver = compile_driver(tmp_path, target.sources, sanitize=True, source=C_DIR / "ctl_fuzz.c")
     problems, (calls, _, steps, _) = batches(driver, target, 1000, SANITIZER_ENV)
     assert not problems, "\n".join(problems[:5])

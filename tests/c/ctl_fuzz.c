@@ -1,8 +1,8 @@
 /*
- * Fuzzer of the controller FMU's C API (heli3dof export-controller), run by
+ * Fuzzer of the controller FMU's C API (heli3dof export-controller), FMI 2.0 or 3.0, run by
  * tests/test_controller_fuzz.py in batches of cases, each batch a subprocess with a timeout:
  *
- *   ctl_fuzz <shared library> <token> <resource URI> random <seed> <first case> <number of cases>
+ *   ctl_fuzz fmi2|fmi3 <shared library> <token> <resource URI> random <seed> <first case> <number of cases>
  *
  * Case k draws from its own generator, seeded with (seed, k), so it re-runs alone (<k> 1). A case
  * instantiates, in 7 of 8 cases runs a legal start (set-up, parameters in range, initialisation),
@@ -34,24 +34,36 @@
 
 #include "ctl.h"
 #include "fmi2FunctionTypes.h"
+#include "fmi3FunctionTypes.h"
 
 static const CtlVariable VARIABLES[CTL_NVARIABLES] = CTL_VARIABLE_TABLE;
 
-/* the instance behind a component: ctl_fmi2.c's Fmi2Instance starts with the Ctl pointer */
+/* the instance behind a component: ctl_fmi2.c's Fmi2Instance and ctl_fmi3.c's Fmi3Instance start
+ * with the Ctl pointer */
 typedef struct {
     Ctl *ctl;
 } Peek;
 
-#define FUNCTIONS(X)                                                                                    \
-    X(Instantiate) X(FreeInstance) X(SetupExperiment) X(EnterInitializationMode) X(ExitInitializationMode) \
-    X(Terminate) X(Reset) X(GetReal) X(SetReal) X(GetInteger) X(SetInteger) X(DoStep) X(GetFMUstate)     \
-    X(SetFMUstate) X(FreeFMUstate) X(SerializedFMUstateSize) X(SerializeFMUstate) X(DeSerializeFMUstate)
-#define MEMBER(name) fmi2##name##TYPE *name;
+#define FUNCTIONS2(X)                                                                                     \
+    X(fmi2, Instantiate) X(fmi2, FreeInstance) X(fmi2, SetupExperiment) X(fmi2, EnterInitializationMode)  \
+    X(fmi2, ExitInitializationMode) X(fmi2, Terminate) X(fmi2, Reset) X(fmi2, GetReal) X(fmi2, SetReal)   \
+    X(fmi2, GetInteger) X(fmi2, SetInteger) X(fmi2, DoStep) X(fmi2, GetFMUstate) X(fmi2, SetFMUstate)     \
+    X(fmi2, FreeFMUstate) X(fmi2, SerializedFMUstateSize) X(fmi2, SerializeFMUstate)                     \
+    X(fmi2, DeSerializeFMUstate)
+#define FUNCTIONS3(X)                                                                                     \
+    X(fmi3, InstantiateCoSimulation) X(fmi3, FreeInstance) X(fmi3, EnterInitializationMode)              \
+    X(fmi3, ExitInitializationMode) X(fmi3, Terminate) X(fmi3, Reset) X(fmi3, GetFloat64)                \
+    X(fmi3, SetFloat64) X(fmi3, GetInt32) X(fmi3, SetInt32) X(fmi3, DoStep) X(fmi3, GetFMUState)          \
+    X(fmi3, SetFMUState) X(fmi3, FreeFMUState) X(fmi3, SerializedFMUStateSize) X(fmi3, SerializeFMUState) \
+    X(fmi3, DeserializeFMUState)
+#define MEMBER(prefix, name) prefix##name##TYPE *prefix##name;
 typedef struct {
-    FUNCTIONS(MEMBER)
+    FUNCTIONS2(MEMBER)
+    FUNCTIONS3(MEMBER)
 } Api;
 
 static Api api;
+static int version = 2;
 static int failures = 0, messages[5];
 static long long current_case = -1;
 static long calls = 0, ok_calls = 0, steps = 0, refused = 0;
@@ -74,7 +86,79 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
     if ((int)status >= 0 && (int)status < 5) messages[status]++;
 }
 
+static void logger3(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message) {
+    (void)env;
+    (void)category;
+    (void)message;
+    if ((int)status >= 0 && (int)status < 5) messages[status]++;
+}
+
 static void *allocate(size_t n, size_t size) { return calloc(n, size); }
+
+/* ---- one set of calls for both versions ----------------------------------------------------------- */
+
+typedef void *Component;
+typedef void *State;
+
+static int set_reals_(Component c, const unsigned *vr, size_t n, const double *v) {
+    return version == 2 ? (int)api.fmi2SetReal(c, vr, n, v) : (int)api.fmi3SetFloat64(c, vr, n, v, n);
+}
+static int get_reals_(Component c, const unsigned *vr, size_t n, double *v) {
+    return version == 2 ? (int)api.fmi2GetReal(c, vr, n, v) : (int)api.fmi3GetFloat64(c, vr, n, v, n);
+}
+static int set_ints_(Component c, const unsigned *vr, size_t n, const int *v) {
+    return version == 2 ? (int)api.fmi2SetInteger(c, vr, n, v) : (int)api.fmi3SetInt32(c, vr, n, v, n);
+}
+static int get_ints_(Component c, const unsigned *vr, size_t n, int *v) {
+    return version == 2 ? (int)api.fmi2GetInteger(c, vr, n, v) : (int)api.fmi3GetInt32(c, vr, n, v, n);
+}
+static int do_step_(Component c, double t, double h) {
+    fmi3Boolean event, terminate, early;
+    fmi3Float64 last;
+    return version == 2 ? (int)api.fmi2DoStep(c, t, h, fmi2True)
+                        : (int)api.fmi3DoStep(c, t, h, fmi3True, &event, &terminate, &early, &last);
+}
+static int get_state_(Component c, State *s) {
+    return version == 2 ? (int)api.fmi2GetFMUstate(c, s) : (int)api.fmi3GetFMUState(c, s);
+}
+static int set_state_(Component c, State s) {
+    return version == 2 ? (int)api.fmi2SetFMUstate(c, s) : (int)api.fmi3SetFMUState(c, s);
+}
+static int free_state_(Component c, State *s) {
+    return version == 2 ? (int)api.fmi2FreeFMUstate(c, s) : (int)api.fmi3FreeFMUState(c, s);
+}
+static int state_size_(Component c, State s, size_t *n) {
+    return version == 2 ? (int)api.fmi2SerializedFMUstateSize(c, s, n) : (int)api.fmi3SerializedFMUStateSize(c, s, n);
+}
+static int serialize_(Component c, State s, unsigned char *b, size_t n) {
+    return version == 2 ? (int)api.fmi2SerializeFMUstate(c, s, (fmi2Byte *)b, n)
+                        : (int)api.fmi3SerializeFMUState(c, s, (fmi3Byte *)b, n);
+}
+static int deserialize_(Component c, const unsigned char *b, size_t n, State *s) {
+    return version == 2 ? (int)api.fmi2DeSerializeFMUstate(c, (const fmi2Byte *)b, n, s)
+                        : (int)api.fmi3DeserializeFMUState(c, (const fmi3Byte *)b, n, s);
+}
+/* FMI 2: SetupExperiment then EnterInitializationMode; FMI 3 gives the times to EnterInitializationMode */
+static int setup_(Component c, int tolerance_defined, double start, int stop_defined, double stop) {
+    if (version == 2) return (int)api.fmi2SetupExperiment(c, tolerance_defined, 1e-6, start, stop_defined, stop);
+    return (int)api.fmi3EnterInitializationMode(c, tolerance_defined, 1e-6, start, stop_defined, stop);
+}
+static int enter_init_(Component c) {
+    return version == 2 ? (int)api.fmi2EnterInitializationMode(c)
+                        : (int)api.fmi3EnterInitializationMode(c, fmi3False, 0.0, 0.0, fmi3False, 0.0);
+}
+static int exit_init_(Component c) {
+    return version == 2 ? (int)api.fmi2ExitInitializationMode(c) : (int)api.fmi3ExitInitializationMode(c);
+}
+static int terminate_(Component c) { return version == 2 ? (int)api.fmi2Terminate(c) : (int)api.fmi3Terminate(c); }
+static void reset_(Component c) {
+    if (version == 2) api.fmi2Reset(c);
+    else api.fmi3Reset(c);
+}
+static void free_instance_(Component c) {
+    if (version == 2) api.fmi2FreeInstance(c);
+    else api.fmi3FreeInstance(c);
+}
 
 static void on_alarm(int signal_number) {
     (void)signal_number;
@@ -124,14 +208,14 @@ static const CtlVariable *any_variable(void) { return &VARIABLES[below(CTL_NVARI
 
 /* ---- the checks ------------------------------------------------------------------------------ */
 
-static CtlState *state_of(fmi2Component c) { return &((Peek *)c)->ctl->s; }
+static CtlState *state_of(Component c) { return &((Peek *)c)->ctl->s; }
 
 typedef struct {
     CtlState before;
     struct timespec start;
 } Call;
 
-static void begin(Call *call, fmi2Component c) {
+static void begin(Call *call, Component c) {
     memcpy(&call->before, state_of(c), sizeof(CtlState));
     memset(messages, 0, sizeof(messages));
     clock_gettime(CLOCK_MONOTONIC, &call->start);
@@ -139,7 +223,7 @@ static void begin(Call *call, fmi2Component c) {
 }
 
 /* Checks common to every call; returns the status. `diverged_ok`: a refused doStep may set the mode. */
-static int end(Call *call, fmi2Component c, int status, const char *name, int diverged_ok) {
+static int end(Call *call, Component c, int status, const char *name, int diverged_ok) {
     struct timespec stop;
     char detail[256];
     double seconds;
@@ -185,15 +269,15 @@ static int all_finite(const double *x, int n) {
 enum { MAX_SNAPS = 6 };
 
 typedef struct {
-    fmi2Component c;
-    fmi2FMUstate snaps[MAX_SNAPS];
+    Component c;
+    State snaps[MAX_SNAPS];
     unsigned char bytes[sizeof(CtlState) + 64];
     size_t nbytes;
-    fmi2Component other;
+    Component other;
 } Fuzz;
 
 static void set_reals(Fuzz *f) {
-    fmi2ValueReference vr[4];
+    unsigned vr[4];
     double values[4];
     const CtlVariable *vs[4];
     const size_t n = 1 + (size_t)below(4);
@@ -201,16 +285,16 @@ static void set_reals(Fuzz *f) {
     int status;
     for (size_t i = 0; i < n; i++) {
         vs[i] = any_variable();
-        vr[i] = below(40) ? vs[i]->vr : (fmi2ValueReference)next_u64();
+        vr[i] = below(40) ? vs[i]->vr : (unsigned)next_u64();
         values[i] = any_value(vs[i]);
     }
     begin(&call, f->c);
-    status = end(&call, f->c, (int)api.SetReal(f->c, vr, n, values), "fmi2SetReal", 0);
+    status = end(&call, f->c, (int)set_reals_(f->c, vr, n, values), "SetReal", 0);
     if (status == 0) {
         for (size_t i = 0; i < n; i++) {
             double back = NAN;
             if (vs[i]->vr != vr[i] || vs[i]->role == CTL_INTEGER_PARAMETER) continue;
-            if (api.GetReal(f->c, &vr[i], 1, &back) == fmi2OK && back != values[i] &&
+            if (get_reals_(f->c, &vr[i], 1, &back) == 0 && back != values[i] &&
                 !(isnan(back) && isnan(values[i]))) {
                 /* a later entry of the same call may have set it again */
                 int again = 0;
@@ -223,22 +307,22 @@ static void set_reals(Fuzz *f) {
 
 static void set_integers(Fuzz *f) {
     const CtlVariable *v = any_variable();
-    fmi2ValueReference vr = v->vr;
-    const fmi2Integer values[] = {0, 1, -1, 2, 2147483647, (fmi2Integer)(-2147483647 - 1)};
-    fmi2Integer value = values[below(6)];
+    unsigned vr = v->vr;
+    const int values[] = {0, 1, -1, 2, 2147483647, (int)(-2147483647 - 1)};
+    int value = values[below(6)];
     Call call;
     begin(&call, f->c);
-    end(&call, f->c, (int)api.SetInteger(f->c, &vr, 1, &value), "fmi2SetInteger", 0);
+    end(&call, f->c, (int)set_ints_(f->c, &vr, 1, &value), "SetInteger", 0);
 }
 
 static void get_reals(Fuzz *f) {
-    fmi2ValueReference vr[8];
+    unsigned vr[8];
     double values[8];
     const size_t n = 1 + (size_t)below(8);
     Call call;
-    for (size_t i = 0; i < n; i++) vr[i] = below(30) ? any_variable()->vr : (fmi2ValueReference)next_u64();
+    for (size_t i = 0; i < n; i++) vr[i] = below(30) ? any_variable()->vr : (unsigned)next_u64();
     begin(&call, f->c);
-    if (end(&call, f->c, (int)api.GetReal(f->c, vr, n, values), "fmi2GetReal", 0) == 0 && !all_finite(values, (int)n)) {
+    if (end(&call, f->c, (int)get_reals_(f->c, vr, n, values), "GetReal", 0) == 0 && !all_finite(values, (int)n)) {
         fail("an OK getter returned a non-finite value", NULL);
     }
 }
@@ -256,7 +340,7 @@ static void do_step(Fuzz *f) {
         default: h = Ts * (double)(1 + below(5)); break;
     }
     begin(&call, f->c);
-    if (end(&call, f->c, (int)api.DoStep(f->c, t, h, fmi2True), "fmi2DoStep", 1) == 0) {
+    if (end(&call, f->c, (int)do_step_(f->c, t, h), "DoStep", 1) == 0) {
         char detail[200];
         steps++;
         if (!(s->time == t + h && s->time > before)) {
@@ -278,23 +362,23 @@ static void snapshots(Fuzz *f) {
     switch (below(7)) {
         case 0:
             begin(&call, f->c);
-            end(&call, f->c, (int)api.GetFMUstate(f->c, &f->snaps[i]), "fmi2GetFMUstate", 0);
+            end(&call, f->c, (int)get_state_(f->c, &f->snaps[i]), "GetFMUstate", 0);
             break;
         case 1:
             begin(&call, f->c);
-            end(&call, f->c, (int)api.SetFMUstate(f->c, f->snaps[i]), "fmi2SetFMUstate", 0);
+            end(&call, f->c, (int)set_state_(f->c, f->snaps[i]), "SetFMUstate", 0);
             break;
         case 2:
             begin(&call, f->c);
-            end(&call, f->c, (int)api.FreeFMUstate(f->c, &f->snaps[i]), "fmi2FreeFMUstate", 0);
+            end(&call, f->c, (int)free_state_(f->c, &f->snaps[i]), "FreeFMUstate", 0);
             break;
         case 3:  /* serialise */
             begin(&call, f->c);
-            if (end(&call, f->c, (int)api.SerializedFMUstateSize(f->c, f->snaps[i], &size), "size", 0) == 0 &&
+            if (end(&call, f->c, (int)state_size_(f->c, f->snaps[i], &size), "size", 0) == 0 &&
                 size <= sizeof(f->bytes)) {
                 begin(&call, f->c);
-                if (end(&call, f->c, (int)api.SerializeFMUstate(f->c, f->snaps[i], (fmi2Byte *)f->bytes, size),
-                        "fmi2SerializeFMUstate", 0) == 0) {
+                if (end(&call, f->c, (int)serialize_(f->c, f->snaps[i], f->bytes, size),
+                        "SerializeFMUstate", 0) == 0) {
                     f->nbytes = size;
                 }
             }
@@ -302,7 +386,7 @@ static void snapshots(Fuzz *f) {
         case 4:  /* deserialise, corrupted or not */
             if (f->nbytes) {
                 unsigned char copy[sizeof(f->bytes)];
-                fmi2FMUstate target = below(2) ? NULL : f->snaps[i];
+                State target = below(2) ? NULL : f->snaps[i];
                 memcpy(copy, f->bytes, f->nbytes);
                 for (int k = below(3); k > 0; k--) {  /* a flipped bit, or a double of any value */
                     const size_t at = (size_t)below((int)f->nbytes);
@@ -315,30 +399,30 @@ static void snapshots(Fuzz *f) {
                 }
                 size = below(8) ? f->nbytes : f->nbytes - 1;
                 begin(&call, f->c);
-                if (end(&call, f->c, (int)api.DeSerializeFMUstate(f->c, (fmi2Byte *)copy, size, &target),
-                        "fmi2DeSerializeFMUstate", 0) == 0) {
+                if (end(&call, f->c, (int)deserialize_(f->c, copy, size, &target),
+                        "DeserializeFMUstate", 0) == 0) {
                     if (target != f->snaps[i]) {
-                        if (f->snaps[i]) api.FreeFMUstate(f->c, &f->snaps[i]);
+                        if (f->snaps[i]) free_state_(f->c, &f->snaps[i]);
                         f->snaps[i] = target;
                     }
                 }
             }
             break;
         case 5: {  /* a pointer this instance did not hand out */
-            fmi2FMUstate foreign = NULL;
-            if (api.GetFMUstate(f->other, &foreign) == fmi2OK) {
+            State foreign = NULL;
+            if (get_state_(f->other, &foreign) == 0) {
                 begin(&call, f->c);
-                if (end(&call, f->c, (int)api.SetFMUstate(f->c, foreign), "SetFMUstate(foreign)", 0) == 0) {
+                if (end(&call, f->c, (int)set_state_(f->c, foreign), "SetFMUstate(foreign)", 0) == 0) {
                     fail("a snapshot of another instance was accepted", NULL);
                 }
-                api.FreeFMUstate(f->other, &foreign);
+                free_state_(f->other, &foreign);
             }
             break;
         }
         default: {
-            fmi2FMUstate random_pointer = (fmi2FMUstate)(uintptr_t)(next_u64() | 1u);
+            State random_pointer = (State)(uintptr_t)(next_u64() | 1u);
             begin(&call, f->c);
-            if (end(&call, f->c, (int)api.SetFMUstate(f->c, random_pointer), "SetFMUstate(random)", 0) == 0) {
+            if (end(&call, f->c, (int)set_state_(f->c, random_pointer), "SetFMUstate(random)", 0) == 0) {
                 fail("a random snapshot pointer was accepted", NULL);
             }
         }
@@ -350,37 +434,37 @@ static void life_cycle(Fuzz *f) {
     begin(&call, f->c);
     switch (below(6)) {
         case 0:
-            end(&call, f->c, (int)api.SetupExperiment(f->c, below(2), 1e-6, below(4) ? 0.0 : any_value(&VARIABLES[0]),
-                                                     below(2), any_value(&VARIABLES[0])), "fmi2SetupExperiment", 0);
+            end(&call, f->c, setup_(f->c, below(2), below(4) ? 0.0 : any_value(&VARIABLES[0]), below(2),
+                                    any_value(&VARIABLES[0])), "SetupExperiment", 0);
             break;
-        case 1: end(&call, f->c, (int)api.EnterInitializationMode(f->c), "fmi2EnterInitializationMode", 0); break;
-        case 2: end(&call, f->c, (int)api.ExitInitializationMode(f->c), "fmi2ExitInitializationMode", 0); break;
-        case 3: end(&call, f->c, (int)api.Terminate(f->c), "fmi2Terminate", 0); break;
-        case 4: alarm(0); api.Reset(f->c); break;  /* changes the state: no refusal check */
+        case 1: end(&call, f->c, (int)enter_init_(f->c), "EnterInitializationMode", 0); break;
+        case 2: end(&call, f->c, (int)exit_init_(f->c), "ExitInitializationMode", 0); break;
+        case 3: end(&call, f->c, (int)terminate_(f->c), "Terminate", 0); break;
+        case 4: alarm(0); reset_(f->c); break;  /* changes the state: no refusal check */
         default: {
-            fmi2ValueReference vr = any_variable()->vr;
-            fmi2Integer value = 0;
-            end(&call, f->c, (int)api.GetInteger(f->c, &vr, 1, &value), "fmi2GetInteger", 0);
+            unsigned vr = any_variable()->vr;
+            int value = 0;
+            end(&call, f->c, (int)get_ints_(f->c, &vr, 1, &value), "GetInteger", 0);
         }
     }
 }
 
 static void legal_start(Fuzz *f) {
-    api.SetupExperiment(f->c, fmi2False, 0.0, 0.0, fmi2False, 0.0);
-    api.EnterInitializationMode(f->c);
+    if (version == 2) setup_(f->c, 0, 0.0, 0, 0.0);
+    enter_init_(f->c);
     for (int k = below(4); k > 0; k--) {  /* parameters and inputs in range */
         const CtlVariable *v = any_variable();
-        fmi2ValueReference vr = v->vr;
+        unsigned vr = v->vr;
         if (v->role == CTL_INTEGER_PARAMETER) {
-            fmi2Integer value = below(2);
-            api.SetInteger(f->c, &vr, 1, &value);
+            int value = below(2);
+            set_ints_(f->c, &vr, 1, &value);
         } else if (v->role == CTL_INPUT || v->role == CTL_REAL_PARAMETER) {
             double value = v->role == CTL_REAL_PARAMETER && v->index == CTL_P_TS ? uniform(1e-4, 0.02)
                                                                                   : uniform(fmax(v->min, -10.0), fmin(v->max, 10.0));
-            api.SetReal(f->c, &vr, 1, &value);
+            set_reals_(f->c, &vr, 1, &value);
         }
     }
-    api.ExitInitializationMode(f->c);
+    exit_init_(f->c);
 }
 
 static void one_case(const char *token, const char *resources, uint64_t seed, long long k) {
@@ -389,8 +473,16 @@ static void one_case(const char *token, const char *resources, uint64_t seed, lo
     current_case = k;
     rng_state = seed * 0x100000001B3ull ^ (uint64_t)k;
     memset(&f, 0, sizeof(f));
-    f.c = api.Instantiate("fuzz", fmi2CoSimulation, token, resources, &callbacks, fmi2False, fmi2False);
-    f.other = api.Instantiate("other", fmi2CoSimulation, token, resources, &callbacks, fmi2False, fmi2False);
+    if (version == 2) {
+        f.c = api.fmi2Instantiate("fuzz", fmi2CoSimulation, token, resources, &callbacks, fmi2False, fmi2False);
+        f.other = api.fmi2Instantiate("other", fmi2CoSimulation, token, resources, &callbacks, fmi2False, fmi2False);
+    } else {  /* FMI 3 takes the folder as a path */
+        const char *path = strncmp(resources, "file://", 7) == 0 ? resources + 7 : resources;
+        f.c = api.fmi3InstantiateCoSimulation("fuzz", token, path, fmi3False, fmi3False, fmi3False, fmi3False, NULL, 0,
+                                              NULL, logger3, NULL);
+        f.other = api.fmi3InstantiateCoSimulation("other", token, path, fmi3False, fmi3False, fmi3False, fmi3False,
+                                                  NULL, 0, NULL, logger3, NULL);
+    }
     if (!f.c || !f.other) {
         fail("instantiation failed", NULL);
         return;
@@ -407,46 +499,48 @@ static void one_case(const char *token, const char *resources, uint64_t seed, lo
         }
     }
     if (below(2)) {
-        for (int i = 0; i < MAX_SNAPS; i++) api.FreeFMUstate(f.c, &f.snaps[i]);
+        for (int i = 0; i < MAX_SNAPS; i++) free_state_(f.c, &f.snaps[i]);
     }
-    api.FreeInstance(f.c);  /* frees any snapshot left */
-    api.FreeInstance(f.other);
+    free_instance_(f.c);  /* frees any snapshot left */
+    free_instance_(f.other);
 }
 
 static int resolve(void *lib, const char *name, void *target) {
-    char symbol_name[64];
-    void *symbol;
-    snprintf(symbol_name, sizeof(symbol_name), "fmi2%s", name);
-    symbol = dlsym(lib, symbol_name);
+    void *symbol = dlsym(lib, name);
     if (!symbol) {
-        fprintf(stderr, "no symbol %s\n", symbol_name);
+        fprintf(stderr, "no symbol %s\n", name);
         return 0;
     }
     memcpy(target, &symbol, sizeof(symbol));
     return 1;
 }
 
-#define RESOLVE(name) ok &= resolve(lib, #name, &api.name);
+#define RESOLVE(prefix, name) ok &= resolve(lib, #prefix #name, &api.prefix##name);
 
 int main(int argc, char **argv) {
     void *lib;
     int ok = 1;
-    if (argc != 8 || strcmp(argv[4], "random") != 0) {
-        fprintf(stderr, "usage: ctl_fuzz <library> <token> <resource URI> random <seed> <first> <count>\n");
+    if (argc != 9 || strcmp(argv[5], "random") != 0 || (strcmp(argv[1], "fmi2") != 0 && strcmp(argv[1], "fmi3") != 0)) {
+        fprintf(stderr, "usage: ctl_fuzz fmi2|fmi3 <library> <token> <resource URI> random <seed> <first> <count>\n");
         return 2;
     }
-    lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
+    version = argv[1][3] - '0';
+    lib = dlopen(argv[2], RTLD_NOW | RTLD_LOCAL);
     if (!lib) {
         fprintf(stderr, "dlopen failed: %s\n", dlerror());
         return 2;
     }
-    FUNCTIONS(RESOLVE)
+    if (version == 2) {
+        FUNCTIONS2(RESOLVE)
+    } else {
+        FUNCTIONS3(RESOLVE)
+    }
     if (!ok) return 2;
     signal(SIGALRM, on_alarm);
     {
-        const uint64_t seed = strtoull(argv[5], NULL, 10);
-        const long long first = strtoll(argv[6], NULL, 10), count = strtoll(argv[7], NULL, 10);
-        for (long long k = first; k < first + count; k++) one_case(argv[2], argv[3], seed, k);
+        const uint64_t seed = strtoull(argv[6], NULL, 10);
+        const long long first = strtoll(argv[7], NULL, 10), count = strtoll(argv[8], NULL, 10);
+        for (long long k = first; k < first + count; k++) one_case(argv[3], argv[4], seed, k);
     }
     printf("%ld calls, %ld OK (%ld steps), %ld refused, slowest call %.6f s\n", calls, ok_calls, steps, refused,
            slowest);
