@@ -59,6 +59,7 @@ CASES = {
     "takeoff-hold": ("takeoff", {"stop_time": 6.0}),
     "motor-cut": ("drop", {}),
     "excitation": ("identify-chirp", {"stop_time": 6.0}),
+    "exact-sensors": ("paper-exact", {"stop_time": 8.0, "sensor.quantise": False}),
 }
 
 
@@ -209,7 +210,7 @@ def test_fmpy_validates_the_controller_fmu(exported: dict[str, Path]) -> None:
 @pytest.fixture(scope="module")
 def ssps(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     out = tmp_path_factory.mktemp("ssp")
-    cases = ("paper-exact", "mismatch", "state-space")
+    cases = ("paper-exact", "mismatch", "state-space", "exact-sensors")
     return {case: export_closed_loop(load_scenario(CASES[case][0], CASES[case][1]), out / f"{case}.ssp",
                                      [host()]) for case in cases}
 
@@ -279,16 +280,17 @@ def test_libcosim_runs_the_ssp_as_it_is(case: str, ssps: dict[str, Path],
     assert not complaints, "libcosim logged errors:\n" + "\n".join(complaints)
 
 
-@pytest.mark.parametrize("case", ["paper-exact", "mismatch"])
+@pytest.mark.parametrize("case", ["paper-exact", "mismatch", "exact-sensors"])
 def test_fmpy_simulate_ssp(case: str, ssps: dict[str, Path], exported: dict[str, Path],
                            tmp_path: Path) -> None:
     """fmpy's simulate_ssp (with the package's prefixed parameter file: it does not read the SSD's
     bindings) is the parallel loop whose plant gets 0 V over the first step, bitwise: its master
     starts every connector at 0. That one step of 0 V instead of the hover voltage is an impulse
     of -4.2 V ms per motor: 3.2e-7 rad after one sample, about 1e-4 rad at 0.25 s with exact
-    sensors, decaying with the loop; the quantised loop does not see it until it passes half an
-    encoder count, so it stays up to 8.1e-4 rad (paper-exact) and does not decay in the encoders'
-    dead band. The bound held: within one encoder count (1.53e-3 rad) over the whole run."""
+    sensors (below 1e-6 rad after 5 s), decaying with the loop; the quantised loop does not see it
+    until it passes half an encoder count, so it stays up to 8.1e-4 rad (paper-exact) and does not
+    decay in the encoders' dead band. The bound held: within one encoder count (1.53e-3 rad) over
+    the whole run."""
     from fmpy.ssp.simulation import simulate_ssp
     from fmpy.ssp.ssd import read_ssv
 
@@ -301,9 +303,12 @@ def test_fmpy_simulate_ssp(case: str, ssps: dict[str, Path], exported: dict[str,
     zero_first = parallel_loop(scenario, exported[case], tmp_path, first_volts=0.0)[1:, :3]
     assert np.array_equal(angles, zero_first)
     ref = reference(spec, changes)[1:, :3]
-    difference = np.abs(angles - ref).max()
-    print(f"\n{case}: fmpy simulate_ssp vs heli3dof run (delay 1): max |difference| {difference:.3g} rad")
-    assert 1e-7 < difference < COUNT
+    difference = np.abs(angles - ref).max(axis=1)
+    print(f"\n{case}: fmpy simulate_ssp vs heli3dof run (delay 1): max |difference| "
+          f"{difference.max():.3g} rad, after 5 s {difference[5000:].max():.3g} rad")
+    assert 1e-7 < difference.max() < COUNT
+    if case == "exact-sensors":  # the first step's impulse, answered by the loop and decaying
+        assert difference.max() < 2e-4 and difference[5000:].max() < 1e-6
 
 
 # ---- what the FMU refuses -------------------------------------------------------------------------------
