@@ -118,7 +118,7 @@ def build_loop(scenario: Scenario) -> Loop:
         reference=reference(scenario),
         disturbances=disturbances, excitation=excitation, max_angle=scenario.max_angle,
         max_rate=scenario.max_rate, integrator_hold_below=_hold_below(scenario),
-        motors_off_at=c.motors_off_at, stops=plant_stops(plant))
+        motors_off_at=c.motors_off_at, stops=plant_stops(plant), delay_samples=c.delay_samples)
 
 
 def reference(scenario: Scenario) -> Reference:

@@ -35,6 +35,9 @@ MODEL_IDENTIFIER = "Heli3DoF"
 FMI2_NAME = "Heli3DoF.fmu"
 FMI3_NAME = "Heli3DoF-fmi3.fmu"
 SOURCES = ("model.h", "model.c", "plant.h", "plant.c")
+#: The FMI layer of each version (fmi3_unused.h: the FMI 3 functions of what the FMUs do not have,
+#: shared with the controller FMU's layer).
+LAYER_SOURCES = {2: ("fmi2.c",), 3: ("fmi3.c", "fmi3_unused.h")}
 DESCRIPTION = ("3DoF tandem-rotor helicopter (elevation, pitch, travel) driven by two motor voltages, "
                "with wind and disturbance torque inputs; nonlinear or linear (paper Eq. 4) model")
 DEFAULT_EXPERIMENT = {"startTime": "0", "stopTime": "10", "stepSize": "0.001"}
@@ -198,7 +201,7 @@ def _unit_definitions(root: ET.Element, model: Model) -> None:
         ET.SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
 
 
-def _log_categories(root: ET.Element) -> None:
+def log_categories(root: ET.Element) -> None:
     categories = ET.SubElement(root, "LogCategories")
     for name, text in [("logEvents", "Debug messages (when logging is on)"),
                        ("logStatusWarning", "Warnings"),
@@ -249,7 +252,7 @@ def render_fmi2(model: Model) -> str:
         for name in [s for s in SOURCES if s.endswith(".c")] + ["fmi2.c"]:
             ET.SubElement(files, "File", name=name)
     _unit_definitions(root, model)
-    _log_categories(root)
+    log_categories(root)
     ET.SubElement(root, "DefaultExperiment", DEFAULT_EXPERIMENT)
     variables = ET.SubElement(root, "ModelVariables")
     for v in model.variables:
@@ -274,7 +277,7 @@ def render_fmi2(model: Model) -> str:
     initial = ET.SubElement(structure, "InitialUnknowns")
     for v in _initial_unknowns(model):
         ET.SubElement(initial, "Unknown", index=str(index[v.name]))
-    return _to_xml(root)
+    return to_xml(root)
 
 
 def _initial_unknowns(model: Model) -> list[Variable]:
@@ -303,7 +306,7 @@ def render_fmi3(model: Model) -> str:
                                          "mightReturnEarlyFromDoStep": "true",
                                          **capabilities})
     _unit_definitions(root, model)
-    _log_categories(root)
+    log_categories(root)
     ET.SubElement(root, "DefaultExperiment", DEFAULT_EXPERIMENT)
     variables = ET.SubElement(root, "ModelVariables")
     for v in model.variables:
@@ -327,7 +330,7 @@ def render_fmi3(model: Model) -> str:
         ET.SubElement(structure, "InitialUnknown", valueReference=str(v.vr))
     for v in model.event_indicators:
         ET.SubElement(structure, "EventIndicator", valueReference=str(v.vr))
-    return _to_xml(root)
+    return to_xml(root)
 
 
 def render_build_description() -> str:
@@ -337,10 +340,10 @@ def render_build_description() -> str:
     files = ET.SubElement(config, "SourceFileSet", language="C99")
     for name in [s for s in SOURCES if s.endswith(".c")] + ["fmi3.c"]:
         ET.SubElement(files, "SourceFile", name=name)
-    return _to_xml(root)
+    return to_xml(root)
 
 
-def _to_xml(root: ET.Element) -> str:
+def to_xml(root: ET.Element) -> str:
     ET.indent(root, space="  ")
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
@@ -459,7 +462,7 @@ def package(fmu: Path, version: int, binaries: dict[Platform, Path], model: Mode
         z.writestr("modelDescription.xml", description)
         for platform, binary in binaries.items():
             z.write(binary, f"binaries/{platform.folder(version)}/{platform.library(MODEL_IDENTIFIER)}")
-        for name in SOURCES + (f"fmi{version}.c",):
+        for name in SOURCES + LAYER_SOURCES[version]:
             z.write(FMU_SRC / name, f"sources/{name}")
         z.write(generated / "variables.h", "sources/variables.h")
         if version == 3:

@@ -90,6 +90,9 @@ class Loop:
     # rad: the plant set's stops (eps_min, eps_max, rho_min, rho_max; infinite: none), for the run's
     # figures only (time on a stop, heli3dof.sim.metrics); the plant has its own
     stops: tuple[float, float, float, float] = (-math.inf, math.inf, -math.inf, math.inf)
+    # samples of computation delay: 0, the voltage computed at t_k acts over [t_k, t_k+1]; 1, over
+    # [t_k+1, t_k+2] (hover u0 over the first sample), as a parallel co-simulation master runs it
+    delay_samples: int = 0
 
     @property
     def n_samples(self) -> int:

@@ -98,9 +98,10 @@ def _loop_key(s: Any) -> tuple[Any, ...]:
     c, p = s.controller, s.plant.parameters
     return (tuple(sorted(c.design_parameters.values.items())), c.allow_negative_hover, c.sample_time,
             c.method, c.Q, c.R, c.derivative_time_constant, c.hold_integrators_on_stop, c.motors_off_at,
-            c.type, c.linear, c.pitch_limit, c.voltage_margin, c.stop_margin, s.observer, s.compensation,
-            s.elevation, s.travel, s.disturbances, s.excitations, s.sensor, s.max_angle, s.max_rate,
-            s.stop_time, p["V_max"], p["g"], p["L_a"], p["eps_min"], p["eps_max"], p["rho_min"], p["rho_max"])
+            c.delay_samples, c.type, c.linear, c.pitch_limit, c.voltage_margin, c.stop_margin, s.observer,
+            s.compensation, s.elevation, s.travel, s.disturbances, s.excitations, s.sensor, s.max_angle,
+            s.max_rate, s.stop_time, p["V_max"], p["g"], p["L_a"], p["eps_min"], p["eps_max"], p["rho_min"],
+            p["rho_max"])
 
 
 def failure_row(status: str, message: str) -> dict[str, Any]:
