@@ -60,6 +60,8 @@ CASES = {
     "motor-cut": ("drop", {}),
     "excitation": ("identify-chirp", {"stop_time": 6.0}),
     "exact-sensors": ("paper-exact", {"stop_time": 8.0, "sensor.quantise": False}),
+    "tracking": ("manoeuvre-tracking", {"stop_time": 8.0}),
+    "tracking-mismatch": ("manoeuvre-tracking", {"stop_time": 8.0, **MISMATCH}),
 }
 
 
@@ -210,7 +212,7 @@ def test_fmpy_validates_the_controller_fmu(exported: dict[str, Path]) -> None:
 @pytest.fixture(scope="module")
 def ssps(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     out = tmp_path_factory.mktemp("ssp")
-    cases = ("paper-exact", "mismatch", "state-space", "exact-sensors")
+    cases = ("paper-exact", "mismatch", "state-space", "exact-sensors", "tracking", "tracking-mismatch")
     return {case: export_closed_loop(load_scenario(CASES[case][0], CASES[case][1]), out / f"{case}.ssp",
                                      [host()]) for case in cases}
 
@@ -254,7 +256,7 @@ def libcosim_run(ssp: Path, n: int) -> np.ndarray:
     return np.array(rows)
 
 
-@pytest.mark.parametrize("case", ["paper-exact", "mismatch", "state-space"])
+@pytest.mark.parametrize("case", ["paper-exact", "mismatch", "state-space", "tracking", "tracking-mismatch"])
 def test_libcosim_runs_the_ssp_as_it_is(case: str, ssps: dict[str, Path],
                                         capfd: pytest.CaptureFixture[str]) -> None:
     """CosimExecution.from_ssp_file with the package's own step (1 ms) and parameter binding:
@@ -280,7 +282,7 @@ def test_libcosim_runs_the_ssp_as_it_is(case: str, ssps: dict[str, Path],
     assert not complaints, "libcosim logged errors:\n" + "\n".join(complaints)
 
 
-@pytest.mark.parametrize("case", ["paper-exact", "mismatch", "exact-sensors"])
+@pytest.mark.parametrize("case", ["paper-exact", "mismatch", "exact-sensors", "tracking"])
 def test_fmpy_simulate_ssp(case: str, ssps: dict[str, Path], exported: dict[str, Path],
                            tmp_path: Path) -> None:
     """fmpy's simulate_ssp (with the package's prefixed parameter file: it does not read the SSD's
@@ -290,7 +292,9 @@ def test_fmpy_simulate_ssp(case: str, ssps: dict[str, Path], exported: dict[str,
     sensors (below 1e-6 rad after 5 s), decaying with the loop; the quantised loop does not see it
     until it passes half an encoder count, so it stays up to 8.1e-4 rad (paper-exact) and does not
     decay in the encoders' dead band. The bound held: within one encoder count (1.53e-3 rad) over
-    the whole run."""
+    the whole run; with the tracking servo, whose gains are many times the paper servo's, the
+    count the impulse flips is answered during the manoeuvre and carried along it: within three
+    counts (measured 3.4e-3 rad in the 8 s of manoeuvre-tracking, 1.2e-3 rad at its end)."""
     from fmpy.ssp.simulation import simulate_ssp
     from fmpy.ssp.ssd import read_ssv
 
@@ -306,7 +310,7 @@ def test_fmpy_simulate_ssp(case: str, ssps: dict[str, Path], exported: dict[str,
     difference = np.abs(angles - ref).max(axis=1)
     print(f"\n{case}: fmpy simulate_ssp vs heli3dof run (delay 1): max |difference| "
           f"{difference.max():.3g} rad, after 5 s {difference[5000:].max():.3g} rad")
-    assert 1e-7 < difference.max() < COUNT
+    assert 1e-7 < difference.max() < (3 if case == "tracking" else 1) * COUNT
     if case == "exact-sensors":  # the first step's impulse, answered by the loop and decaying
         assert difference.max() < 2e-4 and difference[5000:].max() < 1e-6
 

@@ -29,7 +29,7 @@ from ..fmu.controller import MODEL_IDENTIFIER, ControllerImage, build_controller
 from ..fmu.platforms import Platform
 from ..model.linear import OBSERVER_STATES
 from ..paths import BUILD
-from ..sim.compiled import compile_loop
+from ..sim.compiled import PLAN_COLUMNS, compile_loop
 from ..sim.loop import PLANT_OUTPUTS
 from ..sim.master import exogenous_samples
 from .build import build_loop
@@ -39,6 +39,10 @@ from .build import build_loop
 EXO = ("w_d", "w_p", "w_t", "r_eps", "r_lam", "V_f_exc", "V_b_exc")
 EXO_UNITS = ("N.m", "N.m", "N.m", "rad", "rad", "V", "V")
 EXO_INPUTS = ("r_eps", "r_lam", "V_f_exc", "V_b_exc")
+#: The tracking servo's plan after them (always from the table: it is planned from the references
+#: before the run), with its units.
+PLAN = tuple(f"plan_{name}" for name in PLAN_COLUMNS)
+PLAN_UNITS = ("rad", "rad", "rad", "rad/s", "rad/s", "rad/s", "V", "V", "V", "V")
 ANGLES = PLANT_OUTPUTS[:3]
 SYSTEM = "Heli3DoFClosedLoop"
 #: The namespace of libcosim's annotations (OSP: its fixed-step algorithm and step size).
@@ -56,7 +60,7 @@ def _state_names(kind: str, observer: bool, nc: int, ng: int) -> tuple[str, ...]
         xc = ("v_eps", "v_rho", "v_lam", "y_eps_last", "y_rho_last", "y_lam_last")
     else:
         xc = tuple(f"xc{i}" for i in range(nc))
-    g = ("g_eps", "g_lam") if kind == "lq-servo" else tuple(f"z{i}" for i in range(ng))
+    g = ("g_eps", "g_lam") if kind in ("lq-servo", "tracking") else tuple(f"z{i}" for i in range(ng))
     return (*xc, *g)
 
 
@@ -76,12 +80,13 @@ def controller_image(scenario: Scenario) -> ControllerImage:
     loop = build_loop(scenario)
     compiled = compile_loop(loop)
     L = compiled.layout
-    if L.out - L.dist != len(EXO):
+    exo, exo_units = (EXO + PLAN, EXO_UNITS + PLAN_UNITS) if L.nplan else (EXO, EXO_UNITS)
+    if L.out - L.dist != len(exo):
         raise FMUError(f"{_where(scenario)}: the controller's map has {L.out - L.dist} exogenous columns; "
-                       f"the exporter knows {len(EXO)} ({', '.join(EXO)})")
+                       f"the exporter knows {len(exo)} ({', '.join(exo)})")
     states = _state_names(compiled.kind, compiled.observer, L.nc, L.ng)
     rows = (*states, "cmd_f", "cmd_b")
-    columns = ("enc_eps", "enc_rho", "enc_lam", *states, "one", "V_f_last", "V_b_last", *EXO)
+    columns = ("enc_eps", "enc_rho", "enc_lam", *states, "one", "V_f_last", "V_b_last", *exo)
     assert compiled.F.shape == (len(rows), len(columns))
     times, values = _table(loop)
     observer = compiled.observer
@@ -89,7 +94,7 @@ def controller_image(scenario: Scenario) -> ControllerImage:
     off = math.isfinite(loop.motors_off_at)
     return ControllerImage(
         scenario=scenario.name, description=scenario.description, F=compiled.F, rows=rows, columns=columns,
-        nc=L.nc, ng=L.ng, exo=EXO, exo_units=EXO_UNITS, exo_inputs=EXO_INPUTS,
+        nc=L.nc, ng=L.ng, exo=exo, exo_units=exo_units, exo_inputs=EXO_INPUTS,
         estimates=tuple(f"{n}_hat" for n in OBSERVER_STATES) if observer else (),
         estimate_units=("rad", "rad", "rad", "rad/s", "rad/s", "rad/s", "N.m") if observer else (),
         x0=compiled.x0, q=(float(compiled.q[0]), float(compiled.q[1]), float(compiled.q[2])),

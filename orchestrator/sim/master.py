@@ -526,11 +526,12 @@ class _Exogenous:
 
 def exogenous_samples(loop: Loop, chunk: int = CHUNK_MAX) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """The loop's signals known in advance as the master samples them, chunk by chunk: (times,
-    values) with values (count x 7) the columns [w_d, w_p, w_t, r_eps, r_lam, V_f_exc, V_b_exc]
-    at the samples t_0 ... t_N (for the controller FMU's signal table)."""
+    values) with values (count x nexo) the columns [w_d, w_p, w_t, r_eps, r_lam, V_f_exc, V_b_exc]
+    and the tracking servo's plan (PLAN_COLUMNS) at the samples t_0 ... t_N (for the controller
+    FMU's signal table)."""
     source = _Exogenous([loop])
     n, Ts = loop.n_samples, loop.sample_time
-    block = np.zeros((1, chunk, 7))
+    block = np.zeros((1, chunk, compile_loop(loop).layout.nexo))
     for k0 in range(0, n, chunk):
         count = min(chunk, n - k0)
         source.fill_sources(block, k0, count, Ts)
