@@ -67,7 +67,11 @@ def test_shipped_studies_load(path: Path) -> None:
     study = load_study(path)
     assert study.name == path.stem and study.n_runs == len(list(study.runs()))
     first = study.scenario(study.run(0))
-    assert first.stop_time == 30.0 and first.disturbances[0].signal.time == 5.0
+    assert first.stop_time == 30.0
+    if path.stem == "tracking-mismatch":  # the servos' steps, no wind
+        assert not first.disturbances and first.elevation.times == (1.0,) and first.travel.times == (4.0,)
+    else:  # the paper's wind-torque experiment
+        assert first.disturbances[0].signal.time == 5.0
 
 
 def test_shipped_study_sizes() -> None:
