@@ -26,6 +26,7 @@ from heli3dof.fmu.controller import MODEL_IDENTIFIER, build_controller_fmu
 from heli3dof.fmu.platforms import host
 
 from .c_drivers import C_DIR, SANITIZER_ENV, compile_driver, report, run
+from .tools import need_sanitizers
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = int(os.environ.get("HELI_FUZZ_SEED", "20261215"))
@@ -106,7 +107,9 @@ def test_random_call_sequences(target: ControllerTarget, tmp_path: Path) -> None
 @pytest.mark.parametrize("version", [2, 3], ids=["fmi2", "fmi3"])
 def test_random_call_sequences_under_address_sanitizer(version: int, tmp_path: Path) -> None:
     """The ASan/UBSan build of the controller FMU under the same driver (fewer cases): no memory
-    error, no undefined behaviour, no leak."""
+    error, no undefined behaviour, no leak. Needs the sanitizer runtimes (skipped with the
+    install command without them; failed under CI)."""
+    need_sanitizers()
     target = exported("paper-exact", version, tmp_path, sanitize=True)
     driver = compile_driver(tmp_path, target.sources, sanitize=True, source=C_DIR / "ctl_fuzz.c")
     problems, (calls, _, steps, _) = batches(driver, target, 1000, SANITIZER_ENV)
