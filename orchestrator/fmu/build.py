@@ -21,6 +21,7 @@ import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import fmpy
 
@@ -209,7 +210,26 @@ def log_categories(root: ET.Element) -> None:
         ET.SubElement(categories, "Category", name=name, description=text)
 
 
-def _common_attributes(v: Variable) -> dict[str, str]:
+class Declared(Protocol):
+    """What a model description says of any variable (the plant's and the controller's)."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def vr(self) -> int: ...
+    @property
+    def description(self) -> str: ...
+    @property
+    def causality(self) -> str: ...
+    @property
+    def variability(self) -> str: ...
+    @property
+    def initial(self) -> str | None: ...
+
+
+def common_attributes(v: Declared) -> dict[str, str]:
+    """A variable's attributes common to FMI 2.0 and 3.0: name, value reference, description,
+    causality, variability and initial (when given)."""
     attrs = {"name": v.name, "valueReference": str(v.vr), "description": v.description,
              "causality": v.causality, "variability": v.variability}
     if v.initial:
@@ -256,7 +276,7 @@ def render_fmi2(model: Model) -> str:
     ET.SubElement(root, "DefaultExperiment", DEFAULT_EXPERIMENT)
     variables = ET.SubElement(root, "ModelVariables")
     for v in model.variables:
-        scalar = ET.SubElement(variables, "ScalarVariable", _common_attributes(v))
+        scalar = ET.SubElement(variables, "ScalarVariable", common_attributes(v))
         ET.SubElement(scalar, "Real" if v.type == "real" else "Integer", _type_attributes(v, model, False))
     index = {v.name: i + 1 for i, v in enumerate(model.variables)}
 
@@ -311,7 +331,7 @@ def render_fmi3(model: Model) -> str:
     variables = ET.SubElement(root, "ModelVariables")
     for v in model.variables:
         ET.SubElement(variables, "Float64" if v.type == "real" else "Int32",
-                      {**_common_attributes(v), **_type_attributes(v, model, True)})
+                      {**common_attributes(v), **_type_attributes(v, model, True)})
     vrs = {v.name: v.vr for v in model.variables}
 
     def deps(names: list[str]) -> str:

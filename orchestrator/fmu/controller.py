@@ -28,7 +28,7 @@ import numpy as np
 from ..errors import FMUError
 from ..paths import FMU_SRC
 from ..version import __version__
-from .build import cmake_build, fmi_headers, log_categories, to_xml
+from .build import cmake_build, common_attributes, fmi_headers, log_categories, to_xml
 from .platforms import Platform, host
 
 MODEL_IDENTIFIER = "Heli3DoFController"
@@ -219,14 +219,6 @@ def _units(root: ET.Element, vs: Sequence[Variable]) -> None:
         ET.SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
 
 
-def _attributes(v: Variable) -> dict[str, str]:
-    attrs = {"name": v.name, "valueReference": str(v.vr), "description": v.description,
-             "causality": v.causality, "variability": v.variability}
-    if v.initial:
-        attrs["initial"] = v.initial
-    return attrs
-
-
 def _typed(v: Variable) -> dict[str, str]:
     attrs: dict[str, str] = {}
     if v.unit:
@@ -258,7 +250,7 @@ def render_fmi2(image: ControllerImage, token: str) -> str:
                                               "stepSize": repr(float(image.sample_time))})
     model = ET.SubElement(root, "ModelVariables")
     for v in vs:
-        scalar = ET.SubElement(model, "ScalarVariable", _attributes(v))
+        scalar = ET.SubElement(model, "ScalarVariable", common_attributes(v))
         ET.SubElement(scalar, "Integer" if v.integer else "Real", _typed(v))
     structure = ET.SubElement(root, "ModelStructure")
     outputs = ET.SubElement(structure, "Outputs")
@@ -288,7 +280,7 @@ def render_fmi3(image: ControllerImage, token: str) -> str:
                                               "stepSize": repr(float(image.sample_time))})
     model = ET.SubElement(root, "ModelVariables")
     for v in vs:
-        ET.SubElement(model, "Int32" if v.integer else "Float64", {**_attributes(v), **_typed(v)})
+        ET.SubElement(model, "Int32" if v.integer else "Float64", {**common_attributes(v), **_typed(v)})
     structure = ET.SubElement(root, "ModelStructure")
     for v in vs:
         if v.causality == "output":
