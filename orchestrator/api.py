@@ -158,14 +158,13 @@ def with_controller(s: Scenario, controller: Any) -> Scenario:
     from dataclasses import replace
 
     from .blocks.controllers import check_inputs
-    from .config.scenario import LQ_SERVO_KEYS
+    from .config.scenario import LQ_SERVO_KEYS, OWN_KEYS, TRACKING_KEYS
     from .controller.interface import ControllerSpecError, from_statespace
     from .errors import Heli3DoFError
 
     data = copy.deepcopy(dict(s.data))
     table = {k: v for k, v in data.get("controller", {}).items()
-             if k not in (*LQ_SERVO_KEYS, "type", "file", "A", "B", "C", "D", "inputs", "outputs", "x0",
-                          "entry", "args")}
+             if k not in ("type", *OWN_KEYS, *LQ_SERVO_KEYS, *TRACKING_KEYS)}
     if all(hasattr(controller, name) for name in ("A", "B", "C", "D", "dt")):
         try:
             lin = from_statespace(controller, s.controller.sample_time)

@@ -141,3 +141,17 @@ def test_the_figures_command_writes_its_tables(tmp_path: Any) -> None:
     # four scenarios, the wind step and the Monte Carlo
     assert text.count("| met |") == 6 and "MISSED" not in text
     assert out.with_suffix(".json").is_file()
+
+
+def test_another_controller_in_a_tracking_scenario_ignores_the_plan_s_keys() -> None:
+    """A study may switch a tracking scenario to another controller, and heli3dof.run may give it
+    one: the plan's keys are then ignored, with a note (as the LQ servo's keys are)."""
+    switched = heli3dof.run("manoeuvre-tracking", set={"stop_time": 2.0, "controller.type": "lq-servo"})
+    assert switched.status == "ok" and switched.scenario.controller.type == "lq-servo"
+    assert switched.notes == ["controller.pitch_limit belong to another controller type; the lq-servo "
+                              "controller ignores them"]
+    servo = heli3dof.design("paper-exact").to_ss(discrete=True).controller
+    given = heli3dof.run("manoeuvre-tracking", controller=servo, set={"stop_time": 2.0})
+    assert given.scenario.controller.type == "state-space" and given.notes == []
+    with pytest.raises(heli3dof.ConfigError, match="pitch_limit"):  # still checked where it is set
+        heli3dof.load_scenario("elevation-step", set={"controller.pitch_limit": 0.6})

@@ -27,6 +27,12 @@ DELAY_SAMPLES = (0, 1)
 LQ_SERVO_KEYS = ("method", "Q", "R", "derivative_time_constant", "hold_integrators_on_stop")
 #: [controller] keys of the tracking servo's plan.
 TRACKING_KEYS = ("pitch_limit", "voltage_margin", "stop_margin")
+#: [controller] keys of a state space given inline (`file` names a .npz or .mat file instead).
+INLINE_STATE_SPACE = ("A", "B", "C", "D", "inputs", "outputs")
+#: [controller] keys that only one controller type reads, and refuses for the others: its own
+#: state space or class (the LQ servo's and the plan's keys are checked with every type and
+#: ignored where they do not apply, so that a study may switch the type of a scenario that sets them).
+OWN_KEYS = ("file", *INLINE_STATE_SPACE, "x0", "entry", "args")
 EXCITATION_INPUTS = ("both", "V_f", "V_b")
 EXCITATION_TYPES = ("step", "steps", "ramp", "chirp", "prbs")
 OUTPUT_FORMATS = ("csv", "mat", "parquet", "json", "png", "svg")
@@ -80,11 +86,13 @@ class ControllerSpec:
     stop_margin: float = 0.05               # tracking: rad, the plan's elevation inside its stops
 
     def ignored_keys(self, data: Mapping[str, Any]) -> list[str]:
-        """The LQ servo's keys that the scenario's content `data` sets for another controller."""
+        """The keys of the LQ servo and of the tracking servo's plan that the scenario's content
+        `data` sets for a controller that does not use them."""
         table = data.get("controller", {})
-        if self.type == "lq-servo" or not isinstance(table, Mapping):
+        if not isinstance(table, Mapping):
             return []
-        unused = ("derivative_time_constant",) if self.type == "tracking" else LQ_SERVO_KEYS
+        unused = {"lq-servo": TRACKING_KEYS, "tracking": ("derivative_time_constant",)}.get(
+            self.type, (*LQ_SERVO_KEYS, *TRACKING_KEYS))
         return [f"controller.{k}" for k in unused if k in table]
 
     def describe(self) -> str:

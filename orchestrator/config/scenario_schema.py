@@ -47,12 +47,14 @@ from .scenario import (
     DISTURBANCE_TYPES,
     EXCITATION_INPUTS,
     EXCITATION_TYPES,
+    INLINE_STATE_SPACE,
     MAX_SAMPLE_TIME,
     MAX_SAMPLES,
     MAX_TRAVEL_REFERENCE,
     NAME_PATTERN,
     OUTPUT_FORMATS,
     REFERENCE_TYPES,
+    TRACKING_KEYS,
     ControllerSpec,
     DisturbanceSpec,
     ExcitationSpec,
@@ -295,7 +297,8 @@ def _controller(d: Table, c: Table, plant: PlantSpec, plant_table: Table, here: 
         linear = _state_space(c, here, ts)
     elif kind == "python":
         entry, args = _python_entry(c, here)
-    limits = _plan_limits(c, design_set) if tracking else {}
+    # the plan's keys: checked with every type that sets them (another type ignores them: ignored_keys)
+    limits = _plan_limits(c, design_set) if tracking or any(c.has(k) for k in TRACKING_KEYS) else {}
     c.done()
     return ControllerSpec(design_set, allow_negative, ts, method, Q, R, tau, hold, off, delay, kind, linear,
                           entry, args, **limits)
@@ -315,10 +318,6 @@ def _plan_limits(c: Table, design_set: ParameterSet) -> dict[str, float]:
                                                f"voltage: < V_max - u0 = {v_max - design_set.u0:.4g} V")
     stop_margin = c.number("stop_margin", DEFAULT_STOP_MARGIN, ge=0.0, unit="rad")
     return {"pitch_limit": pitch, "voltage_margin": margin, "stop_margin": stop_margin}
-
-
-#: [controller] keys of a state space given inline; `file` names a .npz or .mat file instead.
-INLINE_STATE_SPACE = ("A", "B", "C", "D", "inputs", "outputs")
 
 
 def _state_space(c: Table, here: Path, ts: float) -> LinearController:

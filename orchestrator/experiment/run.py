@@ -39,8 +39,8 @@ def run_scenario(scenario: Scenario, folder: Path | None = None, loop: Loop | No
         raise
     ignored = scenario.controller.ignored_keys(scenario.data)
     if ignored:
-        result.notes.append(f"{', '.join(ignored)} belong to the LQ servo; the {scenario.controller.type} "
-                            "controller ignores them")
+        result.notes.append(f"{', '.join(ignored)} belong to another controller type; the "
+                            f"{scenario.controller.type} controller ignores them")
     if plant.skipped_parameters:
         result.notes.append(f"the plant FMU has no parameter {', '.join(plant.skipped_parameters)}: "
                             "those values of the parameter set were not applied")
