@@ -297,7 +297,7 @@ def _compile_user(loop: Loop) -> CompiledLoop:
         F[rows_cmd, g] += linear.C
         x0[nc:] = linear.x0
     if observer:
-        F[rows_cmd, :] += gain * F[6]  # the compensation, from the new estimate of w_d
+        F[rows_cmd, :] += gain * F[rows_x][ESTIMATE_INPUTS.index("w_d_hat")]  # compensation: new w_d_hat
     F[rows_cmd, L.one - s0] += u0
     F[rows_cmd, L.exc - s0:L.exc - s0 + 2] += np.eye(2)
     return CompiledLoop(
